@@ -1,0 +1,60 @@
+"""Waypoints JSON: ``{"frame": "start"|"world", "waypoints": [{"t", "position", "yaw", "mode"}]}``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from tadreamer.errors import InputFileError, ValidationError
+from tadreamer.io.atomic import read_json, write_json_atomic
+from tadreamer.types import Waypoint, Waypoints
+
+__all__ = ["read_waypoints", "waypoints_from_dict", "waypoints_to_dict", "write_waypoints"]
+
+
+def waypoints_to_dict(waypoints: Waypoints) -> dict[str, Any]:
+    return {
+        "frame": waypoints.frame.value,
+        "waypoints": [
+            {"t": w.t, "position": [float(v) for v in w.position], "yaw": w.yaw, "mode": w.mode.value}
+            for w in waypoints
+        ],
+    }
+
+
+def waypoints_from_dict(data: Any) -> Waypoints:
+    """Parse the waypoint contract; raises ValidationError naming the offending entry."""
+    if not isinstance(data, dict):
+        raise ValidationError("waypoints file must hold a JSON object with 'frame' and 'waypoints'")
+    if "frame" not in data:
+        raise ValidationError("waypoints file lacks 'frame' ('start' or 'world')")
+    entries = data.get("waypoints")
+    if not isinstance(entries, list):
+        raise ValidationError("waypoints file lacks a 'waypoints' list")
+    items = []
+    for i, e in enumerate(entries):
+        if not isinstance(e, dict):
+            raise ValidationError(f"waypoint {i} is not an object")
+        missing = [k for k in ("t", "position") if k not in e]
+        if missing:
+            raise ValidationError(f"waypoint {i} lacks {', '.join(missing)}")
+        try:
+            items.append(Waypoint(e["t"], e["position"], e.get("yaw"), e.get("mode", "ground")))
+        except (ValidationError, TypeError, ValueError) as exc:
+            raise ValidationError(f"waypoint {i}: {exc}") from None
+    return Waypoints(data["frame"], tuple(items))
+
+
+def read_waypoints(path: str | Path) -> Waypoints:
+    p = Path(path)
+    try:
+        wps = waypoints_from_dict(read_json(p))
+    except ValidationError as exc:
+        raise InputFileError(p, str(exc)) from None
+    if len(wps) == 0:
+        raise InputFileError(p, "the waypoints list is empty")
+    return wps
+
+
+def write_waypoints(path: str | Path, waypoints: Waypoints) -> Path:
+    return write_json_atomic(path, waypoints_to_dict(waypoints))
