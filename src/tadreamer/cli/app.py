@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from tadreamer import __version__
-from tadreamer.cli import calibrate, extract, plan, sim
+from tadreamer.cli import bench, calibrate, extract, plan, sim
 
 app = typer.Typer(
     name="tadreamer",
@@ -36,7 +36,7 @@ def _root(
     """Root options."""
 
 
-for module in (extract, calibrate, plan, sim):
+for module in (extract, calibrate, plan, sim, bench):
     module.register(app)
 
 
