@@ -361,7 +361,7 @@ def _write_frames(bag: Bag, topic: TopicSummary, window: tuple[int, int], tmp: P
             )
         index = len(frames.records)
         name = f"frames/{index:06d}.png"
-        Image.fromarray(_png_array(image)).save(tmp / name, compress_level=3)
+        Image.fromarray(_png_array(image)).save(tmp / name, compress_level=1)
         frames.records.append(
             {
                 "index": index,
