@@ -189,6 +189,9 @@ def test_camera_info_found_by_namespace(tmp_path):
     assert camera_info_candidate("/a/b/image", ["/a/b/c/info", "/x/info"]) == "/a/b/c/info"
     assert camera_info_candidate("/a/image", ["/x/info", "/y/info"]) is None
     assert camera_info_candidate("/a/image", []) is None
+    assert camera_info_candidate("/a/b/image_raw/compressed", ["/a/camera_info", "/a/b/camera_info"]) == (
+        "/a/b/camera_info"
+    )
 
 
 def test_errors_name_the_bag_and_list_topics(odin_bags, tmp_path):

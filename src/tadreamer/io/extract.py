@@ -251,34 +251,38 @@ def _optional_odometry(bag: Bag, chosen: str | None, notes: list[str]) -> TopicS
     return None
 
 
-def camera_info_candidate(image_topic: str, candidates: list[str]) -> str | None:
-    """The CameraInfo topic that belongs to ``image_topic``.
+#: image_transport sub-topics: /cam/image_raw/compressed is a transport of /cam/image_raw.
+_IMAGE_TRANSPORTS = frozenset({"compressed", "compressedDepth", "theora", "zstd", "ffmpeg"})
 
-    image_transport puts ``camera_info`` beside the image, so ``/a/b/image_raw`` pairs with
-    ``/a/b/camera_info``. Otherwise: the candidate sharing the longest namespace prefix with the
-    image topic (ties → none); a single candidate in the bag is used.
+
+def camera_info_candidate(image_topic: str, candidates: list[str]) -> str | None:
+    """The CameraInfo topic that belongs to ``image_topic``, or None when it is ambiguous.
+
+    image_transport publishes ``camera_info`` beside the image, so ``/a/b/image_raw`` and
+    ``/a/b/image_raw/compressed`` pair with ``/a/b/camera_info``. Otherwise a single candidate
+    is used, else the one sharing the longest namespace with the image topic (ties → None).
     """
     if not candidates:
         return None
-    namespace = image_topic.rsplit("/", 1)[0]
-    if f"{namespace}/camera_info" in candidates:
-        return f"{namespace}/camera_info"
-    image_parts = image_topic.strip("/").split("/")[:-1]
+    parts = [p for p in image_topic.split("/") if p]
+    if parts and parts[-1] in _IMAGE_TRANSPORTS:
+        parts = parts[:-1]
+    namespace = parts[:-1]
+    beside = "/" + "/".join([*namespace, "camera_info"])
+    if beside in candidates:
+        return beside
+    if len(candidates) == 1:
+        return candidates[0]
 
     def shared(topic: str) -> int:
+        other = [p for p in topic.split("/") if p][:-1]
         n = 0
-        for a, b in zip(image_parts, topic.strip("/").split("/")[:-1], strict=False):
-            if a != b:
-                break
+        while n < min(len(namespace), len(other)) and namespace[n] == other[n]:
             n += 1
         return n
 
-    scores = sorted(((shared(c), c) for c in candidates), reverse=True)
-    if len(candidates) == 1:
-        return candidates[0]
-    if scores[0][0] > 0 and scores[0][0] > scores[1][0]:
-        return scores[0][1]
-    return None
+    (best, name), (runner_up, _) = sorted(((shared(c), c) for c in candidates), reverse=True)[:2]
+    return name if best > runner_up else None
 
 
 def _optional_camera_info(
