@@ -93,9 +93,11 @@ def test_create_writes_manifest_with_versions_and_redacted_config(tmp_path):
 
 def test_redact_walks_lists_and_leaves_other_values(tmp_path):
     assert redact([{"secret_key": "a"}, ("x", {"n": 1})]) == [{"secret_key": "<redacted>"}, ["x", {"n": 1}]]
-    assert redact({"authorization": None, "keyframes": 3}) == {
+    assert redact({"authorization": None, "keyframes": 3, "monkey": 1, "DASHSCOPE_API_KEY": "k"}) == {
         "authorization": None,
-        "keyframes": "<redacted>",
+        "keyframes": 3,
+        "monkey": 1,
+        "DASHSCOPE_API_KEY": "<redacted>",
     }
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import platform
+import re
 import sys
 import time
 from collections.abc import Iterator, Mapping
@@ -24,7 +25,20 @@ from tadreamer.io.atomic import read_json, write_json_atomic
 __all__ = ["RunDirectory", "package_versions", "redact"]
 
 MANIFEST = "run.json"
-_SECRET_MARKERS = ("key", "token", "secret", "password", "authorization")
+_SECRET_WORDS = frozenset(
+    {
+        "key",
+        "apikey",
+        "accesskey",
+        "secretkey",
+        "token",
+        "secret",
+        "password",
+        "passwd",
+        "authorization",
+        "credential",
+    }
+)
 _VERSIONED = ("tadreamer", "numpy", "scipy", "rosbags", "plyfile", "pypcd4", "av", "pydantic", "torch")
 
 
@@ -40,13 +54,16 @@ def package_versions() -> dict[str, str]:
 def redact(config: Any) -> Any:
     """Copy of a JSON-like config with values under secret-looking keys replaced by '<redacted>'."""
     if isinstance(config, Mapping):
-        return {
-            k: "<redacted>" if any(m in str(k).lower() for m in _SECRET_MARKERS) and v else redact(v)
-            for k, v in config.items()
-        }
+        return {k: "<redacted>" if _is_secret_key(k) and v else redact(v) for k, v in config.items()}
     if isinstance(config, list | tuple):
         return [redact(v) for v in config]
     return config
+
+
+def _is_secret_key(key: object) -> bool:
+    """'api_key', 'DASHSCOPE_API_KEY', 'auth-token' are secret; 'keyframes' or 'monkey' are not."""
+    words = [w for w in re.split(r"[^a-z0-9]+", str(key).lower()) if w]
+    return any(w in _SECRET_WORDS for w in words)
 
 
 @dataclass
