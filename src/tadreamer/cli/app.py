@@ -3,9 +3,20 @@
 from __future__ import annotations
 
 import typer
+import typer.core
 
 from tadreamer import __version__
 from tadreamer.cli import bench, calibrate, extract, plan, sim
+
+_display_type_rich = typer.core.TyperOption.display_type_rich
+
+
+def _flag_aware_display_type(self: typer.core.TyperOption, ctx: typer.Context) -> str | None:
+    """Typer labels on/off flags ``<bool>`` as if they took a value; show nothing for them."""
+    return None if self.is_flag else _display_type_rich(self, ctx)
+
+
+typer.core.TyperOption.display_type_rich = _flag_aware_display_type  # type: ignore[method-assign]
 
 app = typer.Typer(
     name="tadreamer",
