@@ -1,0 +1,22 @@
+"""Mode-aware trajectory planning for a terrestrial-aerial bimodal robot on a measured map.
+
+``plan(cloud_or_map, waypoints, robot) -> PlanResult`` is the entry point; ``build_map`` builds
+the map once for many plans. Everything is in the ``world`` frame (z up), metres and seconds.
+"""
+
+from tadreamer.planning.config import RobotConfig, load_robot_config, robot_config_from_dict
+from tadreamer.planning.errors import PlanningInfeasibleError
+from tadreamer.planning.mapping import PlanningMap, build_map
+from tadreamer.planning.planner import PlannedPiece, PlanResult, plan
+
+__all__ = [
+    "PlanResult",
+    "PlannedPiece",
+    "PlanningInfeasibleError",
+    "PlanningMap",
+    "RobotConfig",
+    "build_map",
+    "load_robot_config",
+    "plan",
+    "robot_config_from_dict",
+]

@@ -1,0 +1,233 @@
+"""Robot and planner configuration: typed frozen dataclasses, loaded from TOML, saved with every plan.
+
+A robot TOML file holds the physical robot at top level and in the ``[ground]``, ``[air]``,
+``[takeoff]``, ``[landing]`` and ``[power]`` tables, plus an optional ``[planner]`` table (map
+resolution, cost weights, stopping criteria) with nested ``[planner.weights]`` and
+``[planner.stopping]``. Every key is optional; unknown keys and out-of-range values raise
+:class:`ConfigError` naming the file and the key. Units: metres, seconds, radians unless the
+key name says ``_deg``; power in watts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar, get_type_hints
+
+from tadreamer.errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "AirLimits",
+    "CostWeights",
+    "GroundLimits",
+    "LandingConfig",
+    "PlannerOptions",
+    "PowerModel",
+    "RobotConfig",
+    "StoppingCriteria",
+    "TakeoffConfig",
+    "load_robot_config",
+    "robot_config_from_dict",
+]
+
+T = TypeVar("T")
+
+
+def _param(default: float, *, minimum: float = 0.0, strict: bool = True, doc: str = "") -> Any:
+    """A numeric field with a lower bound (``> minimum`` when strict, else ``>=``)."""
+    return field(default=default, metadata={"minimum": minimum, "strict": strict, "doc": doc})
+
+
+@dataclass(frozen=True)
+class GroundLimits:
+    """Rolling mode. The body centre rides ``RobotConfig.ride_height`` above the terrain."""
+
+    max_speed: float = _param(1.0, doc="m/s, 3-D speed limit while rolling")
+    max_acceleration: float = _param(1.0, doc="m/s², 3-D acceleration limit while rolling")
+    max_curvature: float = _param(2.0, doc="1/m, κ_max of the planar path (turning radius 0.5 m)")
+    max_yaw_rate: float = _param(1.5, doc="rad/s; ground yaw follows the heading, so κ·v <= this")
+    max_slope_deg: float = _param(25.0, doc="deg, steeper terrain cells are not traversable")
+    max_roughness: float = _param(0.05, doc="m, RMS terrain residual over the footprint")
+    max_step: float = _param(0.12, doc="m, points higher than this above the terrain are obstacles")
+
+
+@dataclass(frozen=True)
+class AirLimits:
+    """Flying mode."""
+
+    max_speed: float = _param(2.0, doc="m/s")
+    max_acceleration: float = _param(2.0, doc="m/s²")
+    max_yaw_rate: float = _param(1.0, doc="rad/s, limit of the smooth air yaw profile")
+    min_flight_height: float = _param(0.8, doc="m, body centre above the terrain while flying")
+
+
+@dataclass(frozen=True)
+class TakeoffConfig:
+    """Explicit vertical take-off from a stop on the ground."""
+
+    speed: float = _param(0.5, doc="m/s, peak vertical climb speed")
+    height: float = _param(0.0, strict=False, doc="m above terrain to climb to; 0 = min_flight_height")
+
+
+@dataclass(frozen=True)
+class LandingConfig:
+    """Explicit vertical landing onto a checked landing cell."""
+
+    speed: float = _param(0.3, doc="m/s, peak vertical descent speed")
+    max_slope_deg: float = _param(12.0, doc="deg, steepest terrain a landing cell may have")
+    search_radius: float = _param(1.5, doc="m, how far from the reference a landing cell may be")
+
+
+@dataclass(frozen=True)
+class PowerModel:
+    """Mean electrical power per mode for the energy estimate (default P_air/P_ground = 7)."""
+
+    ground: float = _param(20.0, doc="W while rolling or stopped on the ground")
+    air: float = _param(140.0, doc="W while flying, climbing or descending")
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the B-spline cost terms (each term is its own (cost, grad) function)."""
+
+    smoothness: float = _param(1.0, strict=False, doc="∫|jerk|² dt")
+    clearance: float = _param(200.0, strict=False, doc="Σ max(0, d_safe - d)²")
+    velocity: float = _param(100.0, strict=False, doc="Σ max(0, |v|² - v_max²)²")
+    acceleration: float = _param(100.0, strict=False, doc="Σ max(0, |a|² - a_max²)²")
+    curvature: float = _param(50.0, strict=False, doc="Σ max(0, κ² - κ_max²)², ground only")
+    yaw_rate: float = _param(50.0, strict=False, doc="Σ max(0, (κ v)² - ω_max²)², ground only")
+    terrain: float = _param(2000.0, strict=False, doc="Σ (z - h(x, y) - ride_height)², ground z fit")
+    waypoint: float = _param(20.0, strict=False, doc="Σ |p(t_k) - w_k|², soft references")
+    flight_height: float = _param(300.0, strict=False, doc="Σ max(0, h + h_min - z)², air only")
+
+
+@dataclass(frozen=True)
+class StoppingCriteria:
+    """When L-BFGS stops (scipy.optimize L-BFGS-B options)."""
+
+    max_iterations: int = _param(50, doc="L-BFGS iterations per optimisation round")
+    gradient_tolerance: float = _param(1e-4, doc="projected-gradient max-norm to stop at")
+    relative_cost_tolerance: float = _param(1e-5, doc="(f_k - f_k+1)/max(|f_k|, |f_k+1|, 1)")
+    memory: int = _param(10, doc="L-BFGS history pairs")
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """How the planner works (not what the robot is)."""
+
+    resolution: float = _param(0.1, doc="m, terrain cell and ESDF voxel edge")
+    margin: float = _param(1.0, strict=False, doc="m of free map kept around the cloud and waypoints")
+    esdf_max_distance: float = _param(1.0, doc="m, distances beyond this are clamped (truncated EDT)")
+    safety_margin: float = _param(0.1, strict=False, doc="m beyond the radius the optimiser keeps clear")
+    sample_dt: float = _param(0.05, doc="s between exported samples")
+    knot_interval: float = _param(0.25, doc="s between B-spline knots before re-allocation")
+    cost_samples_per_knot: int = _param(3, doc="evaluation points per knot interval in the costs")
+    nominal_speed_fraction: float = _param(0.7, doc="initial time allocation at this fraction of v_max")
+    air_search_resolution: float = _param(0.2, doc="m, voxel edge of the 3-D search grid")
+    max_reallocations: int = _param(1, strict=False, doc="re-optimisations after a time stretch")
+    moving_speed: float = _param(0.05, doc="m/s; slower counts as stopped (yaw held, no slip check)")
+    weights: CostWeights = field(default_factory=CostWeights)
+    stopping: StoppingCriteria = field(default_factory=StoppingCriteria)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """A terrestrial-aerial bimodal robot and the planner settings used for it."""
+
+    radius: float = _param(0.3, doc="m, body radius used for every clearance check")
+    ride_height: float = _param(0.2, doc="m, body centre above the terrain while rolling")
+    body_height: float = _param(0.3, doc="m, vertical extent of the body (ground band field)")
+    ground: GroundLimits = field(default_factory=GroundLimits)
+    air: AirLimits = field(default_factory=AirLimits)
+    takeoff: TakeoffConfig = field(default_factory=TakeoffConfig)
+    landing: LandingConfig = field(default_factory=LandingConfig)
+    power: PowerModel = field(default_factory=PowerModel)
+    planner: PlannerOptions = field(default_factory=PlannerOptions)
+
+    def __post_init__(self) -> None:
+        _check_bounds(self, "")
+
+    @property
+    def takeoff_height(self) -> float:
+        """Climb height above the terrain (m) of the vertical take-off."""
+        return self.takeoff.height if self.takeoff.height > 0 else self.air.min_flight_height
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every parameter, nested like the TOML file (saved in the trajectory JSON)."""
+        return dataclasses.asdict(self)
+
+
+def _check_bounds(obj: Any, prefix: str) -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        key = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            _check_bounds(value, f"{key}.")
+            continue
+        lo, strict = f.metadata.get("minimum"), f.metadata.get("strict", True)
+        if lo is None:
+            continue
+        if not math.isfinite(value) or (value <= lo if strict else value < lo):
+            op = ">" if strict else ">="
+            raise ConfigError(f"robot config '{key}' must be {op} {lo}, but got {value}")
+
+
+def robot_config_from_dict(data: dict[str, Any], source: str = "robot config") -> RobotConfig:
+    """Build a RobotConfig from nested dicts (TOML tables); ``source`` prefixes error messages."""
+    try:
+        return _from_dict(RobotConfig, data, "", source)
+    except ConfigError as exc:
+        if str(exc).startswith(source):
+            raise
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def _from_dict(cls: type[T], data: Any, prefix: str, source: str) -> T:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: '{prefix.rstrip('.') or 'top level'}' must be a table")
+    hints = get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown key '{prefix}{unknown[0]}'; valid keys here: {', '.join(sorted(known))}"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        kind = hints[name]
+        key = f"{prefix}{name}"
+        if dataclasses.is_dataclass(kind):
+            kwargs[name] = _from_dict(kind, value, f"{key}.", source)
+        elif kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{source}: '{key}' must be an integer, but got {value!r}")
+            kwargs[name] = value
+        else:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"{source}: '{key}' must be a number, but got {value!r}")
+            kwargs[name] = float(value)
+    return cls(**kwargs)
+
+
+def load_robot_config(path: str | Path | None) -> RobotConfig:
+    """Read a robot TOML file (None → defaults). Errors name the file and the key."""
+    if path is None:
+        return RobotConfig()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: file not found") from None
+    except (UnicodeDecodeError, IsADirectoryError):
+        raise ConfigError(f"{p}: not a TOML text file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    return robot_config_from_dict(data, str(p))

@@ -1,0 +1,209 @@
+"""Distance fields for clearance: a 3-D signed field for flight and a 2-D body-band field for rolling.
+
+3-D: voxels holding obstacle points are occupied. A column whose lowest obstacle point is within
+the body's reach of the terrain (a box, a wall, a trunk) is filled from the terrain up to its top
+point, because a scan sees such objects only from outside; overhangs that start higher (a table
+top, a canopy) stay as measured, so the robot may pass beneath them. The signed distance is a
+truncated exact Euclidean distance transform (separable lower envelope of parabolas truncated
+at K voxels, see :func:`truncated_squared_edt`): exact up to
+``esdf_max_distance`` and clamped beyond it, which is all the clearance costs need. Values are
+between voxel boundaries: the centre distance minus half a voxel, negative inside obstacles.
+
+2-D band field: the signed distance (m) to "lethal" cells, i.e. columns with an occupied voxel
+(after the fill above) whose height above the terrain lies in the body band
+[max_step, ride_height + body_height/2], or cells whose slope or roughness exceeds the ground
+limits. Overhangs above the band do not block rolling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from tadreamer.frames import FloatArray
+from tadreamer.planning.config import RobotConfig
+from tadreamer.planning.grid import Grid, bilinear, trilinear
+from tadreamer.planning.terrain import TerrainMap
+
+__all__ = [
+    "BandField",
+    "DistanceField",
+    "build_band_field",
+    "build_distance_field",
+    "obstacle_occupancy",
+    "truncated_squared_edt",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceField:
+    """Signed distance (m, float32, (nx, ny, nz)) to the nearest obstacle over a 3-D ``grid``."""
+
+    grid: Grid
+    sdf: NDArray[np.float32]
+    max_distance: float
+
+    def query(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Distance (N,) m and gradient (N, 3) at (N, 3) points (trilinear)."""
+        return trilinear(self.grid, self.sdf, points)
+
+    def occupied(self) -> NDArray[np.bool_]:
+        return self.sdf < 0
+
+
+@dataclass(frozen=True, eq=False)
+class BandField:
+    """Signed distance (m, (nx, ny)) to lethal cells for ground motion over a 2-D ``grid``."""
+
+    grid: Grid
+    sdf: FloatArray
+    lethal: NDArray[np.bool_]
+
+    def query(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Distance (N,) m and gradient (N, 2) at (N, ≥2) points (bilinear in x, y)."""
+        return bilinear(self.grid, self.sdf, points)
+
+
+def _shift(ndim: int, axis: int, start: int | None, stop: int | None) -> tuple[slice, ...]:
+    sl = [slice(None)] * ndim
+    sl[axis] = slice(start, stop)
+    return tuple(sl)
+
+
+def truncated_squared_edt(mask: NDArray[np.bool_], K: int) -> NDArray[np.uint16]:
+    """Squared distance (voxels²) from each voxel centre to the nearest True voxel, exact up to K.
+
+    Voxels farther than K voxels get a value > K² (clamped to 3(K+1)²). Outside the array counts
+    as not-True. The last axis is a boolean sweep (distance along one line); each further axis is
+    the lower envelope ``g(i) = min_{|k|<=K} f(i+k) + k²`` as 2K shifted in-place minima, so the
+    cost is O(voxels · K · ndim) in uint16, independent of how many voxels are True.
+    """
+    if K < 1 or 3 * (K + 1) ** 2 + K * K >= 2**16:
+        raise ValueError(f"truncation K must be in [1, 140] voxels, but got {K}")
+    big = np.uint16(3 * (K + 1) ** 2)
+    out = np.full(mask.shape, big, dtype=np.uint16)
+    if not mask.any():
+        return out
+    box_sl = []
+    for axis, n in enumerate(mask.shape):
+        used = np.flatnonzero(mask.any(axis=tuple(a for a in range(mask.ndim) if a != axis)))
+        box_sl.append(slice(max(int(used[0]) - K, 0), min(int(used[-1]) + K + 1, n)))
+    box = tuple(box_sl)
+    m = mask[box]
+    nd, last = m.ndim, m.ndim - 1
+    f = np.where(m, np.uint16(0), big)
+    found = m.copy()
+    hit = np.empty_like(m)
+    for k in range(1, min(K, m.shape[last] - 1) + 1):
+        hit[...] = False
+        hit[_shift(nd, last, k, None)] |= m[_shift(nd, last, None, -k)]
+        hit[_shift(nd, last, None, -k)] |= m[_shift(nd, last, k, None)]
+        f[hit & ~found] = k * k
+        found |= hit
+    for axis in range(nd - 2, -1, -1):
+        g = f.copy()
+        buf = np.empty_like(f)
+        for k in range(1, min(K, m.shape[axis] - 1) + 1):
+            hi, lo = _shift(nd, axis, k, None), _shift(nd, axis, None, -k)
+            np.add(f[lo], np.uint16(k * k), out=buf[hi])
+            np.minimum(g[hi], buf[hi], out=g[hi])
+            np.add(f[hi], np.uint16(k * k), out=buf[lo])
+            np.minimum(g[lo], buf[lo], out=g[lo])
+        np.minimum(g, big, out=g)
+        f = g
+    out[box] = f
+    return out
+
+
+#: Horizontal reach (m) over which a ground-standing obstacle column fills its neighbours.
+FILL_REACH_M = 0.25
+
+
+def obstacle_occupancy(
+    grid: Grid, obstacles: FloatArray, terrain: TerrainMap, robot: RobotConfig
+) -> NDArray[np.bool_]:
+    """Occupied voxels (nx, ny, nz) from obstacle points (N, 3), ground-standing columns filled."""
+    nx, ny, nz = grid.shape
+    occ = np.zeros(grid.shape, dtype=bool)
+    if len(obstacles) == 0:
+        return occ
+    idx = grid.index(obstacles)
+    occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    flat = idx[:, 0] * ny + idx[:, 1]
+    top = np.full(nx * ny, -1, dtype=np.int64)
+    np.maximum.at(top, flat, idx[:, 2])
+    low_z = np.full(nx * ny, np.inf)
+    np.minimum.at(low_z, flat, obstacles[:, 2])
+    ground_z = terrain.height.reshape(-1)
+    # A column stands on the ground if it, or a column within FILL_REACH_M, reaches down to the
+    # body: the inside of a thin wall is only seen from above, its sides reach the floor.
+    reach = 2 * int(np.round(FILL_REACH_M / grid.resolution)) + 1
+    low_near = ndimage.minimum_filter(low_z.reshape(nx, ny), size=reach, mode="nearest").reshape(-1)
+    standing = (top >= 0) & (low_near - ground_z <= robot.ride_height + robot.body_height)
+    cols = np.flatnonzero(standing)
+    if len(cols):
+        base = np.clip(
+            np.floor((ground_z[cols] - grid.origin[2]) / grid.resolution).astype(np.int64), 0, nz - 1
+        )
+        k = np.arange(nz)
+        fill = (k[None, :] >= base[:, None]) & (k[None, :] <= top[cols][:, None])
+        cx, cy = np.divmod(cols, ny)
+        occ[cx, cy] |= fill
+    return occ
+
+
+def build_distance_field(grid: Grid, occupied: NDArray[np.bool_], max_distance: float) -> DistanceField:
+    """Truncated signed distance field (m) from a 3-D occupancy grid."""
+    res = grid.resolution
+    K = max(1, int(np.ceil(max_distance / res)))
+    sdf = np.sqrt(truncated_squared_edt(occupied, K), dtype=np.float32)
+    sdf -= np.float32(0.5)
+    if occupied.any():
+        d_in = np.sqrt(truncated_squared_edt(~occupied, min(K, 3)), dtype=np.float32)
+        sdf[occupied] = np.float32(0.5) - d_in[occupied]
+    sdf *= np.float32(res)
+    np.minimum(sdf, np.float32(max_distance), out=sdf)
+    return DistanceField(grid, sdf.astype(np.float32, copy=False), float(max_distance))
+
+
+def build_band_field(
+    terrain: TerrainMap, grid3: Grid, occupied: NDArray[np.bool_], robot: RobotConfig
+) -> BandField:
+    """2-D signed distance (m) to lethal cells for a rolling body (see module docstring).
+
+    A column is lethal when any occupied voxel (filled obstacles included) lies in its body band
+    [h + max_step, h + ride_height + body_height/2], or when its terrain is not traversable.
+    """
+    grid = terrain.grid
+    lethal = ~terrain.traversable_terrain
+    if occupied.any():
+        csum = np.concatenate(
+            [np.zeros((*occupied.shape[:2], 1), np.int32), np.cumsum(occupied, axis=2, dtype=np.int32)],
+            axis=2,
+        )
+        nz = occupied.shape[2]
+        z0 = grid3.origin[2]
+        lo = np.clip(
+            np.floor((terrain.height + robot.ground.max_step - z0) / grid3.resolution).astype(np.int64), 0, nz
+        )
+        top = terrain.height + robot.ride_height + 0.5 * robot.body_height
+        hi = np.clip(np.floor((top - z0) / grid3.resolution).astype(np.int64) + 1, 0, nz)
+        hi = np.maximum(hi, lo)
+        count = (
+            np.take_along_axis(csum, hi[..., None], 2)[..., 0]
+            - np.take_along_axis(csum, lo[..., None], 2)[..., 0]
+        )
+        lethal = lethal | (count > 0)
+    res = grid.resolution
+    if not lethal.any():
+        sdf = np.full(grid.shape, 1e3)
+    elif lethal.all():
+        sdf = np.full(grid.shape, -1e3)
+    else:
+        d_out = ndimage.distance_transform_edt(~lethal)
+        d_in = ndimage.distance_transform_edt(lethal)
+        sdf = np.where(lethal, -(d_in - 0.5), d_out - 0.5) * res
+    return BandField(grid, sdf, lethal)
