@@ -52,4 +52,6 @@ def test_band_field_blocks_the_wall_but_not_the_floor(wall_map):
     d_wall, _ = band.query(np.array([[6.0, 4.0]]))
     d_open, _ = band.query(np.array([[3.0, 3.0]]))
     assert d_wall[0] < 0 and d_open[0] > 0.5
-    assert wall_map.terrain.traversable_terrain.mean() > 0.9
+    t = wall_map.terrain
+    on_floor, off_map = t.cell_values(t.traversable_terrain, np.array([[3.0, 3.0], [-0.5, -0.5]]))
+    assert on_floor and not off_map  # the robot never rolls off the scanned extent

@@ -38,7 +38,9 @@ class TerrainMap:
     ``height`` m (terrain surface, no ride height); ``normal`` (nx, ny, 3) unit up-normals;
     ``slope`` rad; ``roughness`` m; ``observed`` cells with ground points; ``known`` cells within
     one footprint of an observed cell; ``traversable_terrain`` slope and roughness within limits
-    (obstacles are handled by the band field, see :mod:`tadreamer.planning.esdf`);
+    and inside the scan's x-y extent, since the robot never rolls off the measured map (holes
+    inside it are allowed, at a cost; obstacles are handled by the band field, see
+    :mod:`tadreamer.planning.esdf`);
     ``cost`` in [0, 1] (slope, roughness, unknown), the 2-D search's terrain cost.
     """
 
@@ -167,7 +169,10 @@ def build_terrain(points: FloatArray, grid: Grid, robot: RobotConfig) -> tuple[T
 
     g = robot.ground
     max_slope = math.radians(g.max_slope_deg)
-    traversable = (slope <= max_slope) & (rough <= g.max_roughness)
+    cx, cy = grid.centers(0), grid.centers(1)
+    lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
+    scanned = ((cx >= lo[0]) & (cx <= hi[0]))[:, None] & ((cy >= lo[1]) & (cy <= hi[1]))[None, :]
+    traversable = (slope <= max_slope) & (rough <= g.max_roughness) & scanned
     cost = 0.5 * np.clip(slope / max_slope, 0, 1) + 0.5 * np.clip(rough / g.max_roughness, 0, 1)
     cost = np.clip(cost + np.where(known, 0.0, 0.5), 0.0, 1.0)
     terrain = TerrainMap(grid, height, normal, slope, rough, observed, known, traversable, cost)

@@ -1,0 +1,112 @@
+"""End-to-end planning on a small seeded wall world (the wall forces one flight)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tadreamer.errors import ValidationError
+from tadreamer.planning import PlanningInfeasibleError, RobotConfig, plan
+from tadreamer.types import Event, Mode, Waypoints
+
+
+@pytest.fixture(scope="module")
+def result(wall_map):
+    pos = np.array([[1.5, 2.0, 0.2], [3.5, 3.0, 0.2], [6.0, 4.0, 2.6], [8.5, 5.0, 0.2], [10.5, 6.0, 0.2]])
+    wps = Waypoints.from_arrays(
+        "world",
+        np.arange(5.0),
+        pos,
+        yaws=[0.3, np.nan, 1.0, np.nan, np.nan],
+        modes=["ground", "ground", "air", "ground", "ground"],
+    )
+    return plan(wall_map, wps)
+
+
+def test_mission_structure(result):
+    traj = result.trajectory
+    kinds = [p.kind for p in result.pieces]
+    assert kinds == ["ground", "takeoff", "air", "land", "ground"]
+    assert result.metrics["takeoffs"] == 1 and result.metrics["landings"] == 1
+    k_take = traj.events.index(Event.TAKEOFF)
+    k_land = traj.events.index(Event.LAND)
+    assert traj.modes[k_take] is Mode.AIR and traj.modes[k_land] is Mode.GROUND
+    assert all(m is Mode.GROUND for m in traj.modes[:k_take])
+    assert all(m is Mode.AIR for m in traj.modes[k_take:k_land])
+    # stopped at take-off and touchdown; the climb is vertical
+    assert np.allclose(traj.velocity[[k_take, k_land]], 0.0, atol=1e-9)
+    climb = result.pieces[1].motion
+    assert np.allclose(climb.start[:2], climb.end[:2])
+    assert np.all(np.diff(traj.t) > 0) and traj.t[0] == 0.0
+    d = result.to_dict()
+    assert set(d) == {"robot", "samples", "metrics"}
+    assert set(d["samples"][0]) == {"t", "position", "velocity", "acceleration", "yaw", "mode", "event"}
+    assert d["robot"]["radius"] == 0.3 and d["robot"]["ride_height"] == 0.2
+
+
+def test_collision_free_against_exact_geometry(result, wall_world):
+    exact = wall_world.clearance(result.trajectory.position)
+    assert exact.min() >= result.robot.radius
+
+
+def test_limits_terrain_and_slip(result, wall_world):
+    m, r = result.metrics, result.robot
+    assert m["max_speed_mps"]["ground"] <= r.ground.max_speed * 1.01
+    assert m["max_speed_mps"]["air"] <= r.air.max_speed * 1.01
+    assert m["max_acceleration_mps2"]["air"] <= r.air.max_acceleration * 1.01
+    assert m["max_ground_curvature_inv_m"] <= r.ground.max_curvature * 1.05
+    assert m["max_side_slip_deg"] <= 5.0
+    traj = result.trajectory
+    ground = np.array([mm is Mode.GROUND for mm in traj.modes])
+    floor = wall_world.floor(traj.position[ground, :2])
+    assert np.max(np.abs(traj.position[ground, 2] - floor - r.ride_height)) < 0.05
+    air = ~ground
+    yaw_rate = np.abs(np.diff(np.unwrap(traj.yaw)) / np.diff(traj.t))
+    assert yaw_rate[air[:-1]].max() <= r.air.max_yaw_rate * 1.01
+    assert m["energy_j"] > 0 and m["waypoint_deviation_m"]["max"] < 0.5
+
+
+def test_yaw_meets_ground_heading_at_touchdown_and_starts_at_waypoint_yaw(result):
+    traj = result.trajectory
+    assert traj.yaw[0] == pytest.approx(0.3)
+    k = traj.events.index(Event.LAND)
+    after = [i for i in range(k, len(traj)) if np.hypot(*traj.velocity[i, :2]) > 0.1][0]
+    heading = math.atan2(traj.velocity[after, 1], traj.velocity[after, 0])
+    assert abs(math.remainder(traj.yaw[k] - heading, 2 * math.pi)) < math.radians(5)
+
+
+def test_mode_tagged_control_points(result):
+    pts, modes = result.control_points
+    assert len(pts) == len(modes) and {Mode.GROUND, Mode.AIR} == set(modes)
+
+
+def test_ground_only_mission_across_the_wall_is_infeasible(wall_map):
+    pos = np.array([[1.5, 2.0, 0.0], [3.5, 3.0, 0.0], [8.5, 5.0, 0.0]])
+    wps = Waypoints.from_arrays("world", [0, 1, 2], pos, modes=["ground"] * 3)
+    with pytest.raises(
+        PlanningInfeasibleError, match=r"segment 0 \(ground, waypoints 0→2\) is blocked: no traversable"
+    ):
+        plan(wall_map, wps)
+
+
+def test_start_frame_waypoints_are_refused(wall_map):
+    wps = Waypoints.from_arrays("start", [0, 1], [[1, 1, 0], [2, 2, 0]])
+    with pytest.raises(ValidationError, match="'world' frame"):
+        plan(wall_map, wps)
+
+
+def test_ground_waypoint_inside_an_obstacle_is_snapped(wall_map, wall_world):
+    box = wall_world.boxes[0]
+    inside = [(box[0] + box[3]) / 2, (box[1] + box[4]) / 2, 0.0]
+    pos = np.array([[1.5, 2.0, 0.0], inside])
+    wps = Waypoints.from_arrays("world", [0, 1], pos, modes=["ground"] * 2)
+    robot = RobotConfig()
+    try:
+        res = plan(wall_map, wps, robot)
+    except PlanningInfeasibleError as exc:  # a big box: nothing free within the search radius
+        assert "waypoint 1" in str(exc)
+        return
+    assert res.waypoints[1].moved > 0
+    assert wall_world.clearance(res.trajectory.position).min() >= robot.radius
