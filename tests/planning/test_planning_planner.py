@@ -72,7 +72,7 @@ def test_yaw_meets_ground_heading_at_touchdown_and_starts_at_waypoint_yaw(result
     traj = result.trajectory
     assert traj.yaw[0] == pytest.approx(0.3)
     k = traj.events.index(Event.LAND)
-    after = [i for i in range(k, len(traj)) if np.hypot(*traj.velocity[i, :2]) > 0.1][0]
+    after = next(i for i in range(k, len(traj)) if np.hypot(*traj.velocity[i, :2]) > 0.1)
     heading = math.atan2(traj.velocity[after, 1], traj.velocity[after, 0])
     assert abs(math.remainder(traj.yaw[k] - heading, 2 * math.pi)) < math.radians(5)
 
@@ -99,14 +99,10 @@ def test_start_frame_waypoints_are_refused(wall_map):
 
 def test_ground_waypoint_inside_an_obstacle_is_snapped(wall_map, wall_world):
     box = wall_world.boxes[0]
-    inside = [(box[0] + box[3]) / 2, (box[1] + box[4]) / 2, 0.0]
+    inside = [box[0] + 0.1, (box[1] + box[4]) / 2, 0.0]  # just inside the box's west face
     pos = np.array([[1.5, 2.0, 0.0], inside])
     wps = Waypoints.from_arrays("world", [0, 1], pos, modes=["ground"] * 2)
     robot = RobotConfig()
-    try:
-        res = plan(wall_map, wps, robot)
-    except PlanningInfeasibleError as exc:  # a big box: nothing free within the search radius
-        assert "waypoint 1" in str(exc)
-        return
-    assert res.waypoints[1].moved > 0
+    res = plan(wall_map, wps, robot)
+    assert res.waypoints[1].moved > 0.1
     assert wall_world.clearance(res.trajectory.position).min() >= robot.radius
