@@ -41,7 +41,7 @@ def test_distance_field_is_conservative_against_exact_geometry(wall_world, wall_
     q = np.column_stack([rng.uniform(0, 12, 4000), rng.uniform(0, 8, 4000), rng.uniform(0.2, 2.5, 4000)])
     exact = wall_world.clearance(q)
     d, _ = wall_map.esdf.query(q)
-    near = (exact > 0) & (exact < 0.8)
+    near = (exact > 0) & (exact < wall_map.esdf.max_distance - 0.1)  # inside the truncation
     err = d[near] - exact[near]
     assert err.max() < 0.06  # never claims more room than about half a voxel
     assert err.min() > -0.15  # and within about a voxel

@@ -125,7 +125,7 @@ class PlannerOptions:
 
     resolution: float = _param(0.1, doc="m, terrain cell and ESDF voxel edge")
     margin: float = _param(1.0, strict=False, doc="m of free map kept around the cloud and waypoints")
-    esdf_max_distance: float = _param(1.0, doc="m, distances beyond this are clamped (truncated EDT)")
+    esdf_max_distance: float = _param(0.6, doc="m, distances beyond this are clamped (truncated EDT)")
     safety_margin: float = _param(0.1, strict=False, doc="m beyond the radius the optimiser keeps clear")
     sample_dt: float = _param(0.05, doc="s between exported samples")
     knot_interval: float = _param(0.25, doc="s between B-spline knots before re-allocation")

@@ -26,7 +26,13 @@ from tadreamer.planning.metrics import trajectory_metrics
 from tadreamer.planning.optimizer import PieceProblem, optimize_piece
 from tadreamer.planning.profiles import RestToRest, min_jerk_fraction, rest_to_rest
 from tadreamer.planning.segments import Piece, PreparedWaypoint, guide_path, layout_pieces, prepare_waypoints
-from tadreamer.planning.timing import allocate, arc_to_parameter, initial_control_points, limit_ratio
+from tadreamer.planning.timing import (
+    allocate,
+    arc_to_parameter,
+    initial_control_points,
+    limit_ratio,
+    resample_polyline,
+)
 from tadreamer.planning.yaw import air_yaw, ground_yaw, turn_duration, unwrap_to
 from tadreamer.types import Event, Mode, PointCloud, Trajectory, Waypoints
 
@@ -171,22 +177,31 @@ def _plan_piece(
         return RestToRest(piece.start, piece.end, DWELL_S), np.zeros(0), 0
     lim = robot.ground if piece.mode is Mode.GROUND else robot.air
     opts = robot.planner
+    w0 = opts.weights
+    stop = opts.stopping
+    longer = dataclasses.replace(stop, max_iterations=4 * stop.max_iterations)
+    # (weights, knot interval, follow the guide polyline, stopping): each retry is more conservative
     attempts = (
-        (opts.weights, opts.knot_interval),
+        (w0, opts.knot_interval, False, stop),
         (
-            dataclasses.replace(
-                opts.weights, clearance=opts.weights.clearance * 10, waypoint=opts.weights.waypoint * 0.2
-            ),
+            dataclasses.replace(w0, clearance=w0.clearance * 10, curvature=w0.curvature * 20),
             opts.knot_interval,
+            False,
+            longer,
         ),
         (
-            dataclasses.replace(opts.weights, clearance=opts.weights.clearance * 10, waypoint=0.0),
+            dataclasses.replace(
+                w0, clearance=w0.clearance * 10, curvature=w0.curvature * 20, waypoint=w0.waypoint * 50
+            ),
             opts.knot_interval / 2,
+            True,
+            longer,
         ),
     )
     worst = None
+    last_kappa = None
     iterations = 0
-    for weights, knot in attempts:
+    for weights, knot, follow, stopping in attempts:
         r = dataclasses.replace(robot, planner=dataclasses.replace(opts, weights=weights))
         t1 = time.perf_counter()
         frac = opts.nominal_speed_fraction
@@ -194,12 +209,14 @@ def _plan_piece(
         Q = initial_control_points(poly, n, (pt, ps))
         if piece.mode is Mode.GROUND:
             Q = _on_terrain(world, Q, robot)
-        params = arc_to_parameter(ref_arc, n, (pt, ps))
+        refs, params = piece.references, arc_to_parameter(ref_arc, n, (pt, ps))
+        if follow:  # pull the curve onto the collision-free guide polyline (every knot)
+            arc = np.linspace(0.0, length, n - 3)[1:-1]
+            refs = np.vstack([refs, resample_polyline(poly, arc)])
+            params = np.concatenate([params, arc_to_parameter(arc, n, (pt, ps))])
         for _ in range(opts.max_reallocations + 1):
-            problem = PieceProblem(
-                piece.mode, Q, dt, piece.references, params, world, r, opts.cost_samples_per_knot
-            )
-            res = optimize_piece(problem, opts.stopping)
+            problem = PieceProblem(piece.mode, Q, dt, refs, params, world, r, opts.cost_samples_per_knot)
+            res = optimize_piece(problem, stopping)
             iterations += res.iterations
             Q = res.control_points
             ratio = limit_ratio(UniformBSpline(Q, dt), piece.mode, robot)
@@ -213,14 +230,29 @@ def _plan_piece(
         stage["optimize_s"] += time.perf_counter() - t1
         t2 = time.perf_counter()
         where, clearance = _collision(world, spline, piece.mode, robot)
+        kappa = _max_curvature(spline, robot) if piece.mode is Mode.GROUND else 0.0
         stage["check_s"] += time.perf_counter() - t2
+        if where is None and kappa <= 1.05 * robot.ground.max_curvature:
+            return spline, params[: len(piece.references)], iterations
         if where is None:
-            return spline, params, iterations
+            last_kappa = (spline, params[: len(piece.references)], iterations, kappa)
+            warnings.append(
+                f"segment {piece.segment} (ground): curvature {kappa:.2f} 1/m exceeds κ_max "
+                f"{robot.ground.max_curvature:g}, re-optimising with a larger curvature weight"
+            )
+            continue
         worst = (where, clearance)
         warnings.append(
             f"segment {piece.segment} ({piece.mode.value}): optimised curve touched an obstacle at "
             f"{np.round(where, 2).tolist()}, re-optimising with more clearance weight"
         )
+    if last_kappa is not None:  # collision-free but too curved: keep the best collision-free one
+        spline, params, iterations, kappa = last_kappa
+        warnings.append(
+            f"segment {piece.segment} (ground): kept a curvature of {kappa:.2f} 1/m > κ_max "
+            f"{robot.ground.max_curvature:g} (soft constraint not met)"
+        )
+        return spline, params, iterations
     assert worst is not None
     raise piece.blocked(
         f"the optimised trajectory keeps colliding near {np.round(worst[0], 2).tolist()} "
@@ -233,6 +265,17 @@ def _on_terrain(world: PlanningMap, Q: FloatArray, robot: RobotConfig) -> FloatA
     out = Q.copy()
     out[:, 2] = h + robot.ride_height
     return out
+
+
+def _max_curvature(spline: UniformBSpline, robot: RobotConfig) -> float:
+    """Largest planar curvature (1/m) over dense samples moving at >= ``moving_speed``."""
+    n = len(spline.control_points)
+    _, V, A = spline.evaluate(np.linspace(0.0, spline.duration, 8 * (n - 3) + 1))
+    s = np.hypot(V[:, 0], V[:, 1])
+    moving = s >= robot.planner.moving_speed
+    if not moving.any():
+        return 0.0
+    return float(np.max(np.abs(V[:, 0] * A[:, 1] - V[:, 1] * A[:, 0])[moving] / s[moving] ** 3))
 
 
 def _collision(

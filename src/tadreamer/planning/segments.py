@@ -287,20 +287,18 @@ def guide_path(world: PlanningMap, piece: Piece, robot: RobotConfig) -> tuple[Fl
         if np.linalg.norm(b - a) < 1e-9 or straight_leg_free(a, b, check, step):
             leg = b[None]
         elif ground:
-            xy = ground_path(world, a, b, robot.radius)
+            xy = ground_path(world, a, b, robot.radius + opts.safety_margin)
+            if xy is None:  # only a tight passage: plan it at the bare radius
+                xy = ground_path(world, a, b, robot.radius)
             if xy is None:
                 raise piece.blocked(f"no traversable ground path from {_fmt(a[:2])} to {_fmt(b[:2])}")
             h, _ = world.terrain.height_at(xy)
             leg = np.column_stack([xy, h + robot.ride_height])[1:]
         else:
-            path = air_path(
-                world,
-                a,
-                b,
-                robot.radius,
-                min(robot.air.min_flight_height, robot.takeoff_height),
-                opts.air_search_resolution,
-            )
+            min_h = min(robot.air.min_flight_height, robot.takeoff_height)
+            path = air_path(world, a, b, robot.radius + opts.safety_margin, min_h, opts.air_search_resolution)
+            if path is None:  # only a tight passage: plan it at the bare radius
+                path = air_path(world, a, b, robot.radius, min_h, opts.air_search_resolution)
             if path is None:
                 raise piece.blocked(f"no collision-free flight path from {_fmt(a)} to {_fmt(b)}")
             leg = path[1:]
