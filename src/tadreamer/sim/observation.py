@@ -1,0 +1,242 @@
+"""Write a scenario's observation (what the robot would record) and its ground truth to a folder.
+
+The layout matches a run directory's ``observation/`` (and what ``tadreamer extract`` writes
+from a bag), plus the simulator's ground truth:
+
+    frames/NNNNNN.png   RGB observation clip (the robot standing at its start pose)
+    frames.json         frame files and times (s)
+    camera.json         RGB intrinsics
+    measured.ply        ToF cloud in ``start`` (attributes label, instance, confidence)
+    tof_depth.npy       ToF depth image, float32 m, 0 = no return
+    tof_depth.png       the same, 16-bit PNG in millimetres
+    tof_confidence.npy  ToF confidence 0–100, float32
+    tof_camera.json     ToF intrinsics, pose in ``start`` and noise model
+    odometry.json       body poses at the frame times (``world``)
+    instruction.txt     the language instruction
+    scenario.json       ground truth: start pose, expected modes, route, labels
+    route_world.json    ground-truth route (Waypoints JSON, ``world``)
+    route_start.json    the same route in ``start``
+
+and, with an imagined candidate (:func:`write_imagination`), ``imagine/candidate.mp4`` with
+its JSON, and ``reconstruct/`` (imagined.ply, waypoints.json, frames.npz, hfov.json). Every JSON
+says ``"source": "sim"``. The folder is built in a temp sibling and renamed at the end, so a
+failure never leaves a half-written folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tadreamer.errors import InputFileError, ValidationError
+from tadreamer.frames import invert_transform, quaternion_from_rotation
+from tadreamer.io.atomic import atomic_path, write_json_atomic, write_text_atomic
+from tadreamer.io.clouds import write_cloud
+from tadreamer.io.waypoints import waypoints_to_dict, write_waypoints
+from tadreamer.sim.camera import CameraConfig, body_pose, camera_pose
+from tadreamer.sim.imagination import Imagination
+from tadreamer.sim.odometry import OdometryConfig, simulate_odometry
+from tadreamer.sim.render import render
+from tadreamer.sim.scenarios import Scenario
+from tadreamer.sim.tof import ToFConfig, ToFMeasurement, measure
+
+__all__ = [
+    "ObservationConfig",
+    "ObservationSummary",
+    "staged_directory",
+    "write_imagination",
+    "write_observation",
+]
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """The observation clip: ``frames`` images ``interval_s`` apart, the robot at its start pose
+    with its head swaying ``sway_deg`` (so the clip is not a still)."""
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    tof: ToFConfig = field(default_factory=ToFConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    frames: int = 5
+    interval_s: float = 0.25
+    sway_deg: float = 1.5
+
+    def __post_init__(self) -> None:
+        if self.frames < 1 or self.interval_s <= 0:
+            raise ValidationError(
+                f"need frames >= 1 and interval_s > 0, got {self.frames}, {self.interval_s}"
+            )
+
+
+@dataclass(frozen=True)
+class ObservationSummary:
+    """What was written: the folder, file count, measured points and valid ToF pixels."""
+
+    out: Path
+    files: int
+    measured_points: int
+    tof_valid_pixels: int
+
+
+@contextlib.contextmanager
+def staged_directory(out: Path, force: bool) -> Iterator[Path]:
+    """A temp folder beside ``out`` that replaces it on success and vanishes on failure.
+
+    Refuses a non-empty existing ``out`` unless ``force``; never leaves a half-written folder.
+    """
+    if out.exists():
+        if not out.is_dir():
+            raise InputFileError(out, "exists and is not a folder")
+        if any(out.iterdir()) and not force:
+            raise InputFileError(out, "exists and is not empty; pass --force to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)
+    try:
+        yield tmp
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            os.replace(out, old / out.name)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _pose_dict(T: np.ndarray) -> dict[str, Any]:
+    return {"position": T[:3, 3].tolist(), "orientation_xyzw": quaternion_from_rotation(T[:3, :3]).tolist()}
+
+
+def write_observation(
+    scenario: Scenario,
+    out: str | Path,
+    *,
+    seed: int = 0,
+    config: ObservationConfig | None = None,
+    force: bool = False,
+    imagination: Imagination | None = None,
+) -> ObservationSummary:
+    """Render and write the observation artifacts of ``scenario`` into ``out`` (see module doc)."""
+    from PIL import Image
+
+    cfg = config or ObservationConfig()
+    rng = np.random.default_rng(seed)
+    out_dir = Path(out)
+    K = cfg.camera.intrinsics
+    T_ws = scenario.T_world_start
+    start_pos, start_yaw = T_ws[:3, 3], math.atan2(T_ws[1, 0], T_ws[0, 0])
+    times = np.arange(cfg.frames) * cfg.interval_s
+    period = max(float(times[-1]), 1e-9)
+    sway = np.radians(cfg.sway_deg) * np.sin(2.0 * np.pi * times / period)
+    bodies = np.stack([body_pose(start_pos, start_yaw + a) for a in sway])
+    with staged_directory(out_dir, force) as tmp:
+        # 1. RGB clip.
+        (tmp / "frames").mkdir()
+        records = []
+        for i, (t, T_wb) in enumerate(zip(times, bodies, strict=True)):
+            view = render(scenario.scene, K, camera_pose(T_wb))
+            name = f"frames/{i:06d}.png"
+            Image.fromarray(view.rgb).save(tmp / name, compress_level=1)
+            records.append({"index": i, "file": name, "stamp_ns": round(float(t) * 1e9), "t": float(t)})
+        write_json_atomic(
+            tmp / "frames.json",
+            {"source": "sim", "kind": "rgb", "encoding": "rgb8", "frame_id": "camera", "width": K.width,
+             "height": K.height, "time_origin_ns": 0, "frames": records},
+        )  # fmt: skip
+        write_json_atomic(
+            tmp / "camera.json",
+            {**K.to_dict(), "K": K.K.tolist(), "source": "sim", "frame_id": "camera",
+             "mounting": "optical centre at the body origin, looking along body +x, level"},
+        )  # fmt: skip
+        # 2. ToF frame from the start pose, cloud in start.
+        tof = measure(scenario.scene, camera_pose(T_ws), cfg.tof, rng)
+        measured = tof.cloud_in_start(T_ws)
+        write_cloud(tmp / "measured.ply", measured)
+        _write_tof(tmp, tof, T_ws, cfg.tof)
+        # 3. Odometry, instruction, ground truth.
+        est = simulate_odometry(bodies, cfg.odometry, rng)
+        write_json_atomic(
+            tmp / "odometry.json",
+            {"source": "sim", "frame_id": "world", "child_frame_id": "body",
+             "convention": "pose = T_world_body (position m, orientation quaternion x y z w)",
+             "time_origin_ns": 0,
+             "samples": [{"stamp_ns": r["stamp_ns"], "t": r["t"], **_pose_dict(T)}
+                         for r, T in zip(records, est, strict=True)]},
+        )  # fmt: skip
+        write_text_atomic(tmp / "instruction.txt", scenario.instruction + "\n")
+        write_json_atomic(tmp / "scenario.json", {**scenario.to_dict(), "seed": seed})
+        write_waypoints(tmp / "route_world.json", scenario.route)
+        write_waypoints(tmp / "route_start.json", scenario.route_in_start)
+        if imagination is not None:
+            write_imagination(tmp, imagination)
+        files = sum(1 for p in tmp.rglob("*") if p.is_file())
+    return ObservationSummary(out_dir, files, len(measured), int(tof.valid.sum()))
+
+
+def _write_tof(folder: Path, tof: ToFMeasurement, T_world_start: np.ndarray, cfg: ToFConfig) -> None:
+    from PIL import Image
+
+    np.save(folder / "tof_depth.npy", tof.depth)
+    np.save(folder / "tof_confidence.npy", tof.confidence)
+    mm = np.clip(np.round(tof.depth.astype(np.float64) * 1000.0), 0, 65535).astype(np.uint16)
+    Image.fromarray(mm).save(folder / "tof_depth.png")
+    T_start_tof = invert_transform(T_world_start) @ tof.T_world_sensor
+    write_json_atomic(
+        folder / "tof_camera.json",
+        {**tof.intrinsics.to_dict(), "K": tof.intrinsics.K.tolist(), "source": "sim", "frame_id": "tof",
+         "T_start_tof": np.round(T_start_tof, 12).tolist(), "depth_png_scale": 1000.0,
+         "model": dict(cfg.__dict__)},
+    )  # fmt: skip
+
+
+def write_imagination(folder: str | Path, imagination: Imagination) -> None:
+    """Write a simulated candidate like a video backend + reconstruction stage would.
+
+    ``imagine/candidate.json`` (+ ``candidate.mp4`` when the clip was rendered),
+    ``reconstruct/imagined.ply`` (fused, ``start``), ``reconstruct/waypoints.json`` (candidate
+    waypoints in ``start`` with modes), ``reconstruct/frames.npz`` (the Reconstruction arrays),
+    ``reconstruct/hfov.json`` (first imagined frame's hfov, for ``tadreamer calibrate --hfov``).
+    """
+    root = Path(folder)
+    rec = imagination.reconstruction
+    (root / "imagine").mkdir(parents=True, exist_ok=True)
+    (root / "reconstruct").mkdir(parents=True, exist_ok=True)
+    meta = imagination.to_dict()
+    if imagination.frames is not None:
+        from tadreamer.io.video import write_video
+
+        write_video(root / "imagine" / "candidate.mp4", imagination.frames)
+        meta["video"] = "candidate.mp4"
+    write_json_atomic(root / "imagine" / "candidate.json", meta)
+    write_cloud(root / "reconstruct" / "imagined.ply", imagination.imagined_cloud(stride=2))
+    write_json_atomic(
+        root / "reconstruct" / "waypoints.json", waypoints_to_dict(imagination.imagined_waypoints())
+    )
+    with atomic_path(root / "reconstruct" / "frames.npz") as tmp:
+        np.savez_compressed(
+            tmp,
+            depth=rec.depth,
+            confidence=rec.confidence if rec.confidence is not None else np.zeros(0),
+            K=np.stack([k.K for k in rec.intrinsics]),
+            T_cam0_cam=rec.T_cam0_cam,
+            times=rec.times,
+            source=np.array(rec.source),
+        )
+    write_json_atomic(
+        root / "reconstruct" / "hfov.json",
+        {"source": "sim", "hfov_deg": math.degrees(rec.intrinsics[0].hfov), "frame": 0},
+    )

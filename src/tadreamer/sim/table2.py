@@ -1,0 +1,351 @@
+"""The paper's Table II re-run in simulation: depth error of calibrated imagined geometry.
+
+Per scenario (paper Sec. IV-D): the ToF sensor measures the metric cloud and depth image from the
+start pose; the imagination model produces a distorted reconstruction of the route; each method
+calibrates the fused imagined cloud against the measured cloud; the calibrated cloud is rendered
+from the first camera (z-buffer) and compared with the ToF depth image on the common valid
+pixels: MADE (m) and MARDE (%). The table's mean row and the mean reduction of ``ours`` against
+every other method follow the paper's definitions (reduction of the mean error, in percent).
+
+Everything is seeded: one :class:`numpy.random.SeedSequence` per run, one child per scenario.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import Any
+
+import numpy as np
+
+from tadreamer.errors import ValidationError
+from tadreamer.frames import start_to_cam
+from tadreamer.sim.camera import camera_pose
+from tadreamer.sim.distortion import Distortion, DistortionConfig, decompose_linear, fit_linear_map
+from tadreamer.sim.imagination import ImaginationConfig, imagine
+from tadreamer.sim.scenarios import get_scenario, list_scenarios
+from tadreamer.sim.tof import ToFConfig, measure
+
+__all__ = [
+    "DEFAULT_METHODS",
+    "DEPTH_SOURCES",
+    "ScenarioRun",
+    "Table2Cell",
+    "Table2Config",
+    "Table2Result",
+    "parse_list",
+    "run_table2",
+]
+
+#: Methods in the order the table shows them: baselines, ours, ablations.
+DEFAULT_METHODS = ("raw", "global-median", "isotropic", "ours", "stage1-only", "stage2-only")
+#: Which calibrated points are rendered into the first camera for the depth errors.
+DEPTH_SOURCES = ("fused", "first-frame")
+#: Paper names of the baselines, for the Markdown caption.
+PAPER_NAMES = {"raw": "DA3 (raw)", "global-median": "NavDreamer (global median)"}
+
+
+@dataclass(frozen=True)
+class Table2Config:
+    """What to run. ``stride`` subsamples the imagined pixels handed to calibration (every
+    stride-th row and column of every frame); depth errors always use the full-resolution cloud."""
+
+    scenarios: tuple[str, ...] = tuple(list_scenarios())
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    seed: int = 0
+    distortion: DistortionConfig | Distortion = field(
+        default_factory=DistortionConfig
+    )  # ranges, or one fixed
+    imagination: ImaginationConfig = field(default_factory=ImaginationConfig)
+    tof: ToFConfig = field(default_factory=ToFConfig)
+    stride: int = 2
+    use_camera_hfov: bool = True  # give calibration the real camera's hfov (κ source "camera-hfov")
+    depth_source: str = "fused"  # "fused": the whole calibrated cloud; "first-frame": frame 0's points only
+
+    def __post_init__(self) -> None:
+        known = list_scenarios()
+        bad = [s for s in self.scenarios if s not in known]
+        if bad or not self.scenarios:
+            raise ValidationError(f"unknown or no scenarios {bad}; expected some of: {', '.join(known)}")
+        if not self.methods or "ours" not in self.methods:
+            raise ValidationError("the method list must include 'ours' (reductions are relative to it)")
+        if len(set(self.methods)) != len(self.methods) or len(set(self.scenarios)) != len(self.scenarios):
+            raise ValidationError("scenarios and methods must not repeat")
+        if self.stride < 1:
+            raise ValidationError(f"stride must be >= 1, got {self.stride}")
+        if self.depth_source not in DEPTH_SOURCES:
+            raise ValidationError(
+                f"unknown depth source {self.depth_source!r}; expected one of: {', '.join(DEPTH_SOURCES)}"
+            )
+
+
+@dataclass(frozen=True)
+class Table2Cell:
+    """One scenario × method: depth errors and the calibration's own figures."""
+
+    scenario: str
+    method: str
+    made_m: float
+    marde_percent: float
+    valid_pixels: int
+    scale: tuple[float, float, float]
+    rmse: float
+    converged: bool
+    warnings: tuple[str, ...]
+    seconds: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "method": self.method,
+            "made_m": _num(self.made_m),
+            "marde_percent": _num(self.marde_percent),
+            "valid_pixels": self.valid_pixels,
+            "scale": list(self.scale),
+            "rmse": _num(self.rmse),
+            "converged": self.converged,
+            "warnings": list(self.warnings),
+            "seconds": self.seconds,
+        }
+
+
+@dataclass(frozen=True)
+class ScenarioRun:
+    """What one scenario's simulation produced: sizes, the realised distortion, and the
+    *effective* linear error of frame 0 (imagined/true per axis, fitted with ground-truth
+    correspondences: includes the focal error's effect, so the ideal calibration scale is its
+    inverse)."""
+
+    scenario: str
+    seed: int
+    measured_points: int
+    imagined_points: int
+    tof_valid_pixels: int
+    first_frame_hfov_deg: float
+    camera_hfov_deg: float
+    effective_scale: tuple[float, float, float]
+    distortion: dict[str, Any]
+    seconds: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.__dict__, "effective_scale": list(self.effective_scale)}
+
+
+@dataclass(frozen=True)
+class Table2Result:
+    """All cells, per-scenario runs, and the context the numbers were taken in."""
+
+    config: Table2Config
+    cells: tuple[Table2Cell, ...]
+    runs: tuple[ScenarioRun, ...]
+    started_utc: str
+    machine: str
+    seconds: float
+
+    def cell(self, scenario: str, method: str) -> Table2Cell:
+        for c in self.cells:
+            if c.scenario == scenario and c.method == method:
+                return c
+        raise ValidationError(f"no result for scenario {scenario!r} and method {method!r}")
+
+    def mean(self, method: str) -> tuple[float, float]:
+        """Mean MADE (m) and MARDE (%) of a method over the scenarios (NaN cells skipped)."""
+        cells = [c for c in self.cells if c.method == method]
+        made = [c.made_m for c in cells if math.isfinite(c.made_m)]
+        marde = [c.marde_percent for c in cells if math.isfinite(c.marde_percent)]
+        return (float(np.mean(made)) if made else math.nan, float(np.mean(marde)) if marde else math.nan)
+
+    def reduction(self, versus: str, method: str = "ours") -> tuple[float, float]:
+        """Mean-error reduction (%) of ``method`` against ``versus``: 100·(1 − mean_m / mean_v)."""
+        m, v = self.mean(method), self.mean(versus)
+        return tuple(100.0 * (1.0 - a / b) if b > 0 else math.nan for a, b in zip(m, v, strict=True))  # type: ignore[return-value]
+
+    def to_dict(self) -> dict[str, Any]:
+        cfg = self.config
+        return {
+            "source": "sim",
+            "benchmark": "table2-calibration",
+            "started_utc": self.started_utc,
+            "machine": self.machine,
+            "seconds": self.seconds,
+            "config": {
+                "scenarios": list(cfg.scenarios),
+                "methods": list(cfg.methods),
+                "seed": cfg.seed,
+                "stride": cfg.stride,
+                "use_camera_hfov": cfg.use_camera_hfov,
+                "depth_source": cfg.depth_source,
+                "distortion": {
+                    "fixed" if isinstance(cfg.distortion, Distortion) else "ranges": cfg.distortion.to_dict()
+                },
+                "imagination": {
+                    "width": cfg.imagination.camera.width,
+                    "height": cfg.imagination.camera.height,
+                    "hfov_deg": cfg.imagination.camera.hfov_deg,
+                    "duration_s": cfg.imagination.duration_s,
+                    "sample_interval_s": cfg.imagination.sample_interval_s,
+                },
+                "tof": dict(cfg.tof.__dict__),
+            },
+            "cells": [c.to_dict() for c in self.cells],
+            "mean": {
+                m: dict(zip(("made_m", "marde_percent"), map(_num, self.mean(m)), strict=True))
+                for m in cfg.methods
+            },
+            "reduction_of_ours_percent": {
+                m: dict(zip(("made", "marde"), map(_num, self.reduction(m)), strict=True))
+                for m in cfg.methods
+                if m != "ours"
+            },
+            "runs": [r.to_dict() for r in self.runs],
+        }
+
+    def to_markdown(self) -> str:
+        """The table as Markdown: one row per scenario, ``MADE / MARDE`` per method, mean row,
+        then the mean reduction of ours against each other method."""
+        methods = self.config.methods
+        head = "| Scenario | " + " | ".join(PAPER_NAMES.get(m, m) for m in methods) + " |"
+        lines = [head, "|" + "---|" * (len(methods) + 1)]
+        for s in self.config.scenarios:
+            row = [_pair(self.cell(s, m).made_m, self.cell(s, m).marde_percent) for m in methods]
+            lines.append(f"| {s} | " + " | ".join(row) + " |")
+        lines.append("| **Mean** | " + " | ".join(f"**{_pair(*self.mean(m))}**" for m in methods) + " |")
+        lines.append("")
+        lines.append("Mean error reduction achieved by ours (MADE / MARDE):")
+        lines.append("")
+        for m in methods:
+            if m != "ours":
+                a, b = self.reduction(m)
+                lines.append(f"- vs {PAPER_NAMES.get(m, m)}: {a:.1f}% / {b:.1f}%")
+        lines.append("")
+        lines.append(
+            f"Cells are MADE (m) / MARDE (%) on the common valid ToF pixels of the first camera "
+            f"(depth rendered from the {self.config.depth_source} calibrated cloud); simulated "
+            f"(tadreamer.sim, seed {self.config.seed}); {self.machine}; {self.started_utc}."
+        )
+        return "\n".join(lines) + "\n"
+
+
+def _num(v: float) -> float | None:
+    return None if not math.isfinite(v) else float(v)
+
+
+def _pair(made: float, marde: float) -> str:
+    if not (math.isfinite(made) and math.isfinite(marde)):
+        return "n/a"
+    return f"{made:.3f} / {marde:.2f}"
+
+
+def _machine() -> str:
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return model
+
+
+def run_table2(
+    config: Table2Config | None = None,
+    progress: Callable[[str], None] | None = None,
+    calibrate_fn: Callable[..., Any] | None = None,
+) -> Table2Result:
+    """Run the benchmark. ``progress`` receives one line per finished step; ``calibrate_fn``
+    defaults to :func:`tadreamer.calibration.calibrate` (injectable for tests)."""
+    from tadreamer.calibration import calibrate as _calibrate
+    from tadreamer.calibration import depth_errors, render_depth
+
+    cfg = config or Table2Config()
+    calibrate = calibrate_fn or _calibrate
+    say = progress or (lambda _msg: None)
+    started = time.perf_counter()
+    stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    children = np.random.SeedSequence(cfg.seed).spawn(len(list_scenarios()))
+    cells: list[Table2Cell] = []
+    runs: list[ScenarioRun] = []
+    camera_hfov = math.radians(cfg.imagination.camera.hfov_deg)
+    for name in cfg.scenarios:
+        t0 = time.perf_counter()
+        scenario = get_scenario(name)
+        child = children[list_scenarios().index(name)]  # a scenario's draws do not depend on the others run
+        imagine_seed, tof_seed = (int(v) for v in child.generate_state(2))
+        # 1. Observation: the ToF frame at the start pose (co-located with the camera).
+        tof = measure(
+            scenario.scene, camera_pose(scenario.T_world_start), cfg.tof, np.random.default_rng(tof_seed)
+        )
+        measured = tof.cloud_in_start(scenario.T_world_start)
+        # 2. Imagination: distorted reconstruction of the route; fused imagined cloud in start.
+        imagined = imagine(scenario, seed=imagine_seed, distortion=cfg.distortion, config=cfg.imagination)
+        full = imagined.imagined_cloud(stride=1)
+        subsample = imagined.imagined_cloud(stride=cfg.stride)
+        image_hfov = imagined.reconstruction.intrinsics[0].hfov
+        first = full.attributes["frame"] == 0
+        truth0 = imagined.true_points[0].reshape(-1, 3)
+        B, _ = fit_linear_map(truth0[np.isfinite(truth0).all(axis=1)], full.points[first])
+        effective_scale, _ = decompose_linear(B)
+        runs.append(
+            ScenarioRun(
+                scenario=name,
+                seed=imagine_seed,
+                measured_points=len(measured),
+                imagined_points=len(subsample),
+                tof_valid_pixels=int(tof.valid.sum()),
+                first_frame_hfov_deg=math.degrees(image_hfov),
+                camera_hfov_deg=cfg.imagination.camera.hfov_deg,
+                effective_scale=tuple(float(v) for v in effective_scale),  # type: ignore[arg-type]
+                distortion=imagined.distortion.to_dict(),
+                seconds=time.perf_counter() - t0,
+            )
+        )
+        evaluated = full if cfg.depth_source == "fused" else full.select(first)
+        say(f"{name}: {len(measured)} measured, {len(subsample)} imagined points ({runs[-1].seconds:.1f} s)")
+        # 3. Each method: calibrate, render the calibrated cloud from the first camera, compare.
+        for method in cfg.methods:
+            t1 = time.perf_counter()
+            calib = calibrate(
+                subsample,
+                measured,
+                image_hfov,
+                method=method,
+                camera_hfov=camera_hfov if cfg.use_camera_hfov else None,
+            )
+            calib_s = time.perf_counter() - t1
+            pred = render_depth(start_to_cam(calib.apply_points(evaluated.points)), tof.intrinsics)
+            err = depth_errors(pred, tof.depth)
+            cells.append(
+                Table2Cell(
+                    scenario=name,
+                    method=method,
+                    made_m=err.made_m,
+                    marde_percent=err.marde_percent,
+                    valid_pixels=err.valid_pixels,
+                    scale=tuple(float(v) for v in calib.scale),  # type: ignore[arg-type]
+                    rmse=float(calib.rmse),
+                    converged=bool(calib.converged),
+                    warnings=tuple(calib.warnings),
+                    seconds=calib_s,
+                )
+            )
+            say(f"  {method}: MADE {err.made_m:.3f} m, MARDE {err.marde_percent:.2f} % ({calib_s:.1f} s)")
+    return Table2Result(cfg, tuple(cells), tuple(runs), stamp, _machine(), time.perf_counter() - started)
+
+
+def parse_list(text: str | None, valid: Sequence[str], what: str) -> tuple[str, ...] | None:
+    """Comma-separated names → tuple, checked against ``valid`` (None passes through)."""
+    if text is None:
+        return None
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in valid]
+    if bad or not names:
+        raise ValidationError(
+            f"unknown {what} {bad or text!r}; expected a comma-separated list of: {', '.join(valid)}"
+        )
+    return names

@@ -1,0 +1,124 @@
+"""The imagination model: reconstruction-shaped output, determinism, injected failures, MP4."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tadreamer.errors import ValidationError
+from tadreamer.frames import M_START_CAM, Frame, make_transform
+from tadreamer.io.video import probe_video
+from tadreamer.sim.distortion import Distortion, DistortionConfig
+from tadreamer.sim.imagination import Failure, fuse_reconstruction, imagine, reconstruction_waypoints
+from tadreamer.sim.scenarios import get_scenario
+from tadreamer.sim.scene import Label
+from tadreamer.types import Intrinsics, Mode, ModeTimeline, Reconstruction
+
+
+def test_output_has_the_types_of_a_real_reconstruction_backend(small_imagination):
+    im = imagine(get_scenario("notice"), seed=2, config=small_imagination)
+    rec = im.reconstruction
+    assert isinstance(rec, Reconstruction) and rec.source == "sim"
+    assert rec.depth.shape == (11, 48, 64) and rec.depth.dtype == np.float32
+    np.testing.assert_allclose(rec.times, np.arange(11) * 0.5)
+    np.testing.assert_allclose(rec.T_cam0_cam[0], np.eye(4), atol=1e-12)
+    assert rec.confidence is not None and rec.images is not None
+    assert ((rec.confidence > 0) == (rec.depth > 0)).all()
+    assert im.valid and im.to_dict()["source"] == "sim" and im.to_dict()["violations"] == []
+    # the imagined waypoints carry the true mode timeline (notice: ground → air → ground)
+    wps = im.imagined_waypoints()
+    assert wps.frame is Frame.START and wps.modes[0] is Mode.GROUND and Mode.AIR in wps.modes
+    assert wps.modes[-1] is Mode.GROUND
+
+
+def test_deterministic_for_a_seed(small_imagination):
+    scenario = get_scenario("red-box-2")
+    a = imagine(scenario, seed=9, config=small_imagination)
+    b = imagine(scenario, seed=9, config=small_imagination)
+    c = imagine(scenario, seed=10, config=small_imagination)
+    np.testing.assert_array_equal(a.reconstruction.depth, b.reconstruction.depth)
+    np.testing.assert_array_equal(a.reconstruction.images, b.reconstruction.images)
+    assert a.distortion.to_dict() == b.distortion.to_dict()
+    assert not np.array_equal(a.reconstruction.depth, c.reconstruction.depth)
+
+
+def test_default_distortion_is_far_from_metric(small_imagination):
+    """Raw reconstructions are off by tens of percent (the paper's premise), never exactly metric."""
+    scenario = get_scenario("red-box-1")
+    ratios = []
+    for seed in range(4):
+        im = imagine(scenario, seed=seed, distortion=DistortionConfig(), config=small_imagination)
+        ratios.append(abs(math.log(float(np.prod(im.distortion.scale)) ** (1 / 3))))
+    assert max(ratios) > math.log(1.1)
+
+
+def test_zoom_only_keeps_the_camera_still_and_zooms(small_imagination):
+    im = imagine(get_scenario("slope"), seed=0, distortion=Distortion.identity(), failures=["zoom-only"],
+                 config=small_imagination)  # fmt: skip
+    assert [f.kind for f in im.failures] == [Failure.ZOOM_ONLY] and not im.valid
+    np.testing.assert_allclose(im.T_start_cam_true[:, :3, 3], 0.0, atol=1e-9)
+    fx = [K.fx for K in im.render_intrinsics]
+    assert fx[-1] == pytest.approx(2.2 * fx[0]) and np.all(np.diff(fx) > 0)
+    assert im.to_dict()["violations"] == ["zoom-only apparent motion"]
+
+
+def test_scene_cut_jumps_and_new_actor_appears(small_imagination):
+    im = imagine(get_scenario("red-box-1"), seed=0, distortion=Distortion.identity(),
+                 failures=[(Failure.SCENE_CUT, 2.5), "new-actor"], config=small_imagination)  # fmt: skip
+    steps = np.linalg.norm(np.diff(im.T_start_cam_true[:, :3, 3], axis=0), axis=1)
+    assert steps[4] > 2.0 > steps[:4].max()  # the jump happens between t = 2.0 and 2.5 s
+    assert (im.labels[:3] == Label.ACTOR).sum() == 0  # before the 1.5 s onset
+    assert (im.labels[3:] == Label.ACTOR).sum() > 0
+    assert {f.violation for f in im.failures} == {"scene cut", "newly introduced actor"}
+
+
+def test_moving_object_moves_in_the_imagined_world(small_imagination):
+    scenario = get_scenario("red-box-2")
+    still = imagine(scenario, seed=0, distortion=Distortion.identity(), config=small_imagination)
+    moving = imagine(scenario, seed=0, distortion=Distortion.identity(), failures=["moving-object"],
+                     config=small_imagination)  # fmt: skip
+    label = moving.failures[0]
+    assert label.kind is Failure.MOVING_OBJECT and label.objects
+    np.testing.assert_array_equal(
+        still.reconstruction.depth[0], moving.reconstruction.depth[0]
+    )  # before onset
+    assert not np.array_equal(still.reconstruction.depth[-1], moving.reconstruction.depth[-1])
+
+
+def test_failure_arguments_are_validated(small_imagination):
+    with pytest.raises(ValidationError, match="unknown failure 'rain'"):
+        imagine(get_scenario("kfc"), failures=["rain"], config=small_imagination)
+    with pytest.raises(ValidationError, match="outside the clip"):
+        imagine(get_scenario("kfc"), failures=[("scene-cut", 9.0)], config=small_imagination)
+    with pytest.raises(ValidationError, match="injected once"):
+        imagine(get_scenario("kfc"), failures=["scene-cut", "scene-cut"], config=small_imagination)
+
+
+def test_writes_an_mp4_like_a_video_backend(tmp_path, small_imagination):
+    path = tmp_path / "candidate.mp4"
+    im = imagine(get_scenario("kfc"), seed=1, config=small_imagination, video_path=path)
+    info = probe_video(path)
+    assert (info.width, info.height, info.fps) == (64, 48, 4.0)
+    assert info.frame_count == len(im.video_times) == 21
+    np.testing.assert_array_equal(im.frames[0], im.reconstruction.images[0])
+
+
+def test_fusion_and_waypoints_from_a_known_reconstruction():
+    K = Intrinsics(10.0, 10.0, 2.0, 1.5, 4, 3)
+    depth = np.full((2, 3, 4), 2.0, dtype=np.float32)
+    depth[1, 0, 0] = 0.0  # invalid pixel is skipped
+    T1 = make_transform(np.eye(3), [0.0, 0.0, 1.0])  # camera 1 one metre ahead (cam z)
+    rec = Reconstruction(depth, (K, K), np.stack([np.eye(4), T1]), np.array([0.0, 0.5]), "sim")
+    cloud = fuse_reconstruction(rec)
+    assert len(cloud) == 23 and cloud.frame is Frame.START
+    first = cloud.points[cloud.attributes["frame"] == 0]
+    np.testing.assert_allclose(first[:, 0], 2.0)  # forward = depth
+    centre = cloud.points[(cloud.attributes["frame"] == 1)]
+    np.testing.assert_allclose(centre[:, 0], 3.0)
+    wps = reconstruction_waypoints(rec, ModeTimeline(0.5, ((0.4, None),)))
+    np.testing.assert_allclose(wps.positions[1], M_START_CAM @ [0.0, 0.0, 1.0])
+    assert wps.modes == (Mode.GROUND, Mode.AIR) and wps.yaws[1] == pytest.approx(0.0)
+    with pytest.raises(ValidationError, match="stride must be >= 1"):
+        fuse_reconstruction(rec, stride=0)
