@@ -1,9 +1,116 @@
-"""`tadreamer bench`: registered by :func:`register`."""
+"""`tadreamer bench`: benchmarks that run inside the project (simulation, offline)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+from rich.table import Table
+
+from tadreamer.cli.common import console, err_console, handle_errors
+
+bench_app = typer.Typer(help="Benchmarks that run offline in the simulation suite.", no_args_is_help=True)
+
+
+@bench_app.callback()
+def _bench() -> None:
+    """Benchmarks that run offline in the simulation suite."""
+
+
+@bench_app.command("calibration")
+@handle_errors
+def calibration_command(
+    scenarios: Annotated[
+        str | None, typer.Option("--scenarios", help="Comma-separated scenario names (default: all seven).")
+    ] = None,
+    methods: Annotated[
+        str | None,
+        typer.Option(
+            "--methods",
+            help="Comma-separated methods (default: raw, global-median, isotropic, ours, stage1-only, "
+            "stage2-only); must include ours.",
+        ),
+    ] = None,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of the whole run (distortions, sensor noise).")
+    ] = 0,
+    stride: Annotated[
+        int, typer.Option("--stride", min=1, help="Calibrate on every STRIDE-th imagined pixel.")
+    ] = 2,
+    depth_from: Annotated[
+        str,
+        typer.Option(
+            "--depth-from",
+            help="Render depth from the 'fused' calibrated cloud or only its 'first-frame' points.",
+        ),
+    ] = "fused",
+    camera_hfov: Annotated[
+        bool,
+        typer.Option(
+            "--camera-hfov/--no-camera-hfov",
+            help="Give calibration the real camera's hfov for κ (else κ from the measured cloud's coverage).",
+        ),
+    ] = True,
+    width: Annotated[
+        int, typer.Option("--width", min=16, help="Camera image width (px) of the imagined video.")
+    ] = 320,
+    height: Annotated[int, typer.Option("--height", min=12, help="Camera image height (px).")] = 240,
+    out_json: Annotated[
+        Path | None, typer.Option("--out-json", help="Write all results as JSON here.")
+    ] = None,
+    out_md: Annotated[Path | None, typer.Option("--out-md", help="Write the table as Markdown here.")] = None,
+) -> None:
+    """The paper's Table II in simulation: MADE (m) / MARDE (%) per scenario and method, the mean
+    row and the mean reduction of ours versus each other method."""
+    from tadreamer.calibration import list_methods
+    from tadreamer.sim.camera import CameraConfig
+    from tadreamer.sim.imagination import ImaginationConfig
+    from tadreamer.sim.scenarios import list_scenarios
+    from tadreamer.sim.table2 import DEFAULT_METHODS, Table2Config, parse_list, run_table2
+
+    cfg = Table2Config(
+        scenarios=parse_list(scenarios, list_scenarios(), "scenarios") or tuple(list_scenarios()),
+        methods=parse_list(methods, list_methods(), "methods") or DEFAULT_METHODS,
+        seed=seed,
+        stride=stride,
+        depth_source=depth_from,
+        use_camera_hfov=camera_hfov,
+        imagination=ImaginationConfig(camera=CameraConfig(width=width, height=height)),
+    )
+    result = run_table2(cfg, progress=lambda line: err_console.print(line, highlight=False))
+
+    table = Table(title=f"Table II in simulation — MADE (m) / MARDE (%), seed {seed} (simulated)")
+    table.add_column("scenario")
+    for m in cfg.methods:
+        table.add_column(m, justify="right")
+    for s in cfg.scenarios:
+        table.add_row(
+            s, *(_fmt(result.cell(s, m).made_m, result.cell(s, m).marde_percent) for m in cfg.methods)
+        )
+    table.add_row("[bold]mean[/bold]", *(f"[bold]{_fmt(*result.mean(m))}[/bold]" for m in cfg.methods))
+    console.print(table)
+    for m in cfg.methods:
+        if m != "ours":
+            made, marde = result.reduction(m)
+            console.print(f"ours vs {m}: mean MADE −{made:.1f}%, mean MARDE −{marde:.1f}%")
+    console.print(f"{result.machine}; {result.seconds:.0f} s")
+    if out_json is not None:
+        from tadreamer.io.atomic import write_json_atomic
+
+        write_json_atomic(out_json, result.to_dict())
+    if out_md is not None:
+        from tadreamer.io.atomic import write_text_atomic
+
+        write_text_atomic(out_md, result.to_markdown())
+
+
+def _fmt(made: float, marde: float) -> str:
+    if made != made or marde != marde:  # NaN: no common valid pixels
+        return "n/a"
+    return f"{made:.3f} / {marde:.1f}"
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app`` (filled in by the issue that builds this stage)."""
+    """Add the ``bench`` command group to ``app``."""
+    app.add_typer(bench_app, name="bench")

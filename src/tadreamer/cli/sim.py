@@ -1,9 +1,102 @@
-"""`tadreamer sim`: registered by :func:`register`."""
+"""`tadreamer sim`: list the built-in scenarios, render one's observation, imagine a candidate."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+from rich.table import Table
+
+from tadreamer.cli.common import console, handle_errors
+
+sim_app = typer.Typer(
+    help=(
+        "Simulation suite: ground-truth worlds mirroring the paper's seven scenarios. Everything "
+        'it writes is labelled simulated ("source": "sim").'
+    ),
+    no_args_is_help=True,
+)
+
+
+@sim_app.command("list")
+@handle_errors
+def list_command() -> None:
+    """List the built-in scenarios with their instruction and expected modes."""
+    from tadreamer.sim.scenarios import get_scenario, list_scenarios
+
+    table = Table(title="tadreamer sim scenarios (simulated)")
+    for col in ("name", "setting", "modes", "instruction"):
+        table.add_column(col, overflow="fold")
+    for name in list_scenarios():
+        s = get_scenario(name)
+        table.add_row(
+            name,
+            "indoor" if s.indoor else "outdoor",
+            " → ".join(m.value for m in s.expected_modes),
+            s.instruction,
+        )
+    console.print(table)
+
+
+@sim_app.command("render")
+@handle_errors
+def render_command(
+    scenario: Annotated[str, typer.Argument(help="Scenario name (see `tadreamer sim list`).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder (observation artifacts + ground truth).")],
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the sensor noise (and of --imagine).")] = 0,
+    frames: Annotated[
+        int, typer.Option("--frames", min=1, help="Observation clip length in frames (0.25 s apart).")
+    ] = 5,
+    imagine: Annotated[
+        bool,
+        typer.Option(
+            "--imagine/--no-imagine", help="Also write a simulated candidate video and its reconstruction."
+        ),
+    ] = False,
+    failure: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--failure",
+            help="Inject a candidate failure (with --imagine): moving-object, new-actor, zoom-only, "
+            "scene-cut. Repeatable.",
+        ),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace a non-empty output folder.")] = False,
+) -> None:
+    """Render SCENARIO's observation: frames/, frames.json, camera.json, measured.ply (start frame),
+    tof_depth.npy/.png, tof_camera.json, odometry.json, instruction.txt, scenario.json (ground
+    truth), route_world.json and route_start.json."""
+    from tadreamer.sim.imagination import imagine as imagine_fn
+    from tadreamer.sim.observation import ObservationConfig, write_observation
+    from tadreamer.sim.scenarios import get_scenario
+
+    sc = get_scenario(scenario)
+    candidate = None
+    if imagine:
+        with console.status(f"imagining a candidate for {scenario} …"):
+            candidate = imagine_fn(sc, seed=seed, failures=failure or (), render_video=True)
+    elif failure:
+        from tadreamer.errors import ConfigError
+
+        raise ConfigError("--failure needs --imagine")
+    with console.status(f"rendering {scenario} …"):
+        summary = write_observation(
+            sc, out, seed=seed, config=ObservationConfig(frames=frames), force=force, imagination=candidate
+        )
+    console.print(
+        f"[bold]{scenario}[/bold] (simulated) → {summary.out}: {summary.files} files, "
+        f"{summary.measured_points} measured points, {summary.tof_valid_pixels} valid ToF pixels"
+    )
+    if candidate is not None:
+        status = (
+            "valid" if candidate.valid else "invalid: " + ", ".join(f.violation for f in candidate.failures)
+        )
+        console.print(
+            f"candidate: {status}; first-frame hfov {candidate.to_dict()['first_frame_hfov_deg']:.1f}°"
+        )
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to app (filled in by the issue that builds this stage)."""
+    """Add the ``sim`` command group to ``app``."""
+    app.add_typer(sim_app, name="sim")
