@@ -151,3 +151,17 @@ def test_manifest_is_never_half_written(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert (tmp_path / "run" / MANIFEST).read_text() == before
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [MANIFEST]
+
+
+def test_atomic_outputs_get_default_permissions(tmp_path):
+    import os
+    import stat
+
+    from tadreamer.io.atomic import write_text_atomic
+
+    mask = os.umask(0o022)
+    try:
+        path = write_text_atomic(tmp_path / "out.txt", "x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
