@@ -1,0 +1,168 @@
+"""``calibrate()``: one call, one :class:`Calibration`."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numpy.typing import ArrayLike
+from threadpoolctl import threadpool_limits
+
+from tadreamer.calibration.correspondences import CorrespondenceFinder, MeasuredCloud, prepare_measured
+from tadreamer.calibration.fov import validate_hfov
+from tadreamer.calibration.icp import IterationCallback
+from tadreamer.calibration.options import CalibrationOptions
+from tadreamer.calibration.problem import CalibrationProblem, MethodOutcome
+from tadreamer.calibration.registry import get_method
+from tadreamer.calibration.result import Calibration, Stage1Result
+from tadreamer.calibration.transform import ScaledTransform
+from tadreamer.errors import ValidationError
+from tadreamer.frames import FloatArray, Frame
+from tadreamer.types import PointCloud
+
+__all__ = ["calibrate"]
+
+#: Below this many points in either cloud nothing can be estimated: the identity comes back.
+MIN_SOLVABLE_POINTS = 10
+_EVALUATION_SEED_OFFSET = 7919
+
+
+def calibrate(
+    imagined: PointCloud | ArrayLike,
+    measured: PointCloud | MeasuredCloud | ArrayLike,
+    image_hfov: float,
+    *,
+    method: str = "ours",
+    camera_hfov: float | None = None,
+    options: CalibrationOptions | None = None,
+    callback: IterationCallback | None = None,
+) -> Calibration:
+    """Calibrate an imagined cloud against a measured metric cloud (both in ``start``).
+
+    ``image_hfov``: horizontal FoV (rad) of the first imagined image; ``camera_hfov``: the real
+    camera's (rad), preferred for κ when given. ``method``: one of
+    :func:`tadreamer.calibration.list_methods`. ``measured`` may be prepared once with
+    :func:`prepare_measured` and reused across candidate videos. ``callback`` receives an
+    :class:`~tadreamer.calibration.icp.IcpIteration` after every ICP iteration.
+
+    Bad arguments raise ValidationError; degenerate data (too few points, low overlap, a nearly
+    planar scene, scales at their bounds) come back as ``warnings`` in the result. Runs
+    single-threaded; deterministic for a given ``options.seed``.
+    """
+    started = time.perf_counter()
+    strategy = get_method(method)
+    options = options or CalibrationOptions()
+    if not isinstance(options, CalibrationOptions):
+        raise ValidationError(f"options must be CalibrationOptions, but got {type(options).__name__}")
+    image_hfov = validate_hfov(image_hfov, "image_hfov")
+    if camera_hfov is not None:
+        camera_hfov = validate_hfov(camera_hfov, "camera_hfov")
+    imagined_points = _start_points(imagined, "imagined")
+    with threadpool_limits(1):
+        prepared = (
+            measured.for_options(options)
+            if isinstance(measured, MeasuredCloud)
+            else prepare_measured(_start_points(measured, "measured"), options)
+        )
+        warnings = _size_warnings(len(imagined_points), len(prepared), options.min_points)
+        if min(len(imagined_points), len(prepared)) < MIN_SOLVABLE_POINTS:
+            outcome = MethodOutcome(
+                ScaledTransform.identity(), Stage1Result.unused(), np.ones(3), 0, False, (), 0.0, 0.0
+            )
+            return _result(strategy.name, outcome, math.nan, 0.0, math.nan, warnings, started)
+        problem = CalibrationProblem(imagined_points, prepared, image_hfov, camera_hfov, options)
+        outcome = strategy.solve(problem, callback)
+        rmse, overlap, inlier = _quality(problem, outcome.transform)
+    warnings += list(outcome.warnings)
+    warnings += _bound_warnings(outcome, options)
+    if overlap < options.min_overlap:
+        warnings.append(
+            f"low-overlap: only {100 * overlap:.0f}% of measured points lie within {inlier:.3g} m of the "
+            f"calibrated imagined cloud (minimum {100 * options.min_overlap:.0f}%)"
+        )
+    return _result(strategy.name, outcome, rmse, overlap, inlier, warnings, started)
+
+
+def _result(
+    name: str,
+    outcome: MethodOutcome,
+    rmse: float,
+    overlap: float,
+    inlier: float,
+    warnings: list[str],
+    started: float,
+) -> Calibration:
+    t = outcome.transform
+    return Calibration(
+        method=name,
+        scale=t.scale,
+        rotation=t.rotation,
+        translation=t.translation,
+        stage1=outcome.stage1,
+        rmse=rmse,
+        overlap=overlap,
+        iterations=outcome.iterations,
+        converged=outcome.converged,
+        warnings=tuple(dict.fromkeys(warnings)),
+        timing={
+            "stage1_s": outcome.stage1_s,
+            "stage2_s": outcome.stage2_s,
+            "total_s": time.perf_counter() - started,
+        },
+        stage2_scale=outcome.stage2_scale,
+        inlier_distance=inlier,
+    )
+
+
+def _quality(problem: CalibrationProblem, transform: ScaledTransform) -> tuple[float, float, float]:
+    """rmse and overlap at the final map, on sets drawn the same way for every method."""
+    rng = np.random.default_rng(problem.options.seed + _EVALUATION_SEED_OFFSET)
+    finder = CorrespondenceFinder.for_round(
+        problem.imagined, transform, problem.measured, problem.options, rng, problem.backward_targets
+    )
+    pairs = finder.find(transform)
+    inlier = problem.measured.inlier_distance(problem.options)
+    rmse = pairs.rmse if len(pairs.weights) else math.nan
+    return rmse, pairs.overlap(inlier), inlier
+
+
+def _start_points(cloud: PointCloud | ArrayLike, what: str) -> FloatArray:
+    if isinstance(cloud, PointCloud):
+        if cloud.frame is not Frame.START:
+            raise ValidationError(
+                f"the {what} cloud must be in the 'start' frame, but it is in {cloud.frame}"
+            )
+        return cloud.points
+    points = np.asarray(cloud, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValidationError(f"{what} points must have shape (N, 3), but got {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ValidationError(f"{what} points contain NaN or inf")
+    return points
+
+
+def _size_warnings(n_imagined: int, n_measured: int, minimum: int) -> list[str]:
+    out = []
+    for what, n in (("imagined", n_imagined), ("measured", n_measured)):
+        if n < minimum:
+            out.append(f"too-few-points: the {what} cloud has {n} points (fewer than {minimum})")
+    if min(n_imagined, n_measured) < MIN_SOLVABLE_POINTS:
+        out.append("identity-returned: too few points to estimate anything; the map is the identity")
+    return out
+
+
+def _bound_warnings(outcome: MethodOutcome, options: CalibrationOptions) -> list[str]:
+    lo, hi = options.scale_bounds
+    lo1, hi1 = options.stage2_scale_bounds
+    out = []
+    for k, axis in enumerate("xyz"):
+        s, s1 = float(outcome.transform.scale[k]), float(outcome.stage2_scale[k])
+        if math.isclose(s, lo, rel_tol=1e-6) or math.isclose(s, hi, rel_tol=1e-6):
+            out.append(f"scale-at-bound: the {axis} scale {s:.4g} sits at scale_bounds [{lo:g}, {hi:g}]")
+        elif math.isclose(s1, lo1, rel_tol=1e-6) or math.isclose(s1, hi1, rel_tol=1e-6):
+            out.append(
+                f"scale-at-bound: stage 2 changed the {axis} scale by {s1:.4g}, at stage2_scale_bounds "
+                f"[{lo1:g}, {hi1:g}]"
+            )
+    return out

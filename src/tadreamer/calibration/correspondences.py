@@ -1,0 +1,317 @@
+"""Bidirectional, cropped, trimmed correspondences between the imagined and the measured cloud.
+
+The usual geometry: the imagined cloud (from a video that moves forward) reaches far beyond the
+ToF sensor's range, and the measured cloud is mostly a subset of it. Plain one-way nearest
+neighbours from every imagined point then let the imagined cloud shrink into the measured one.
+So pairs come from both directions:
+
+- forward (imagined → measured) only from imagined points the sensor could have seen: inside
+  its angular window and not beyond the measured range along that ray;
+- backward (measured → imagined) from measured points, matched against imagined points inside
+  the window; a measured point always has a true counterpart in the imagined scene, so this
+  direction resists shrinking and growing alike.
+
+Each direction keeps its closest fraction of pairs (trimming), and the two directions weigh
+equally: the objective is ½·(trimmed mean squared distance forward + backward), in m².
+The measured cloud's KD-tree and window are built once (:func:`prepare_measured`) and reused
+for every candidate video.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from tadreamer.calibration.options import CalibrationOptions
+from tadreamer.calibration.rays import RayGrid
+from tadreamer.calibration.transform import ScaledTransform
+from tadreamer.errors import ValidationError
+from tadreamer.frames import FloatArray, Frame
+from tadreamer.types import PointCloud
+
+__all__ = [
+    "CorrespondenceFinder",
+    "MeasuredCloud",
+    "PairSet",
+    "SensorWindow",
+    "prepare_measured",
+    "subsample",
+    "trimmed_indices",
+]
+
+_SPACING_SAMPLE = 2000
+
+
+@dataclass(frozen=True, eq=False)
+class SensorWindow:
+    """Where the measured sensor looked and how far it saw, as images on a ray grid.
+
+    ``occupied`` (rows, cols): cells holding measured points, dilated by a few cells (the
+    angular window, with a margin for misalignment). ``reach`` (rows, cols): farthest measured
+    range per cell, undilated (0 where empty). An imagined point is *visible* when its cell has
+    a reach and it lies no farther than that reach (+ the range margins): beyond it the sensor
+    either could not see (range limit) or was blocked (occlusion), so the point has no partner.
+    Keep the range margins small: imagined points just beyond the measured boundary have no
+    partner and pull the imagined cloud inwards (a shrinking bias).
+    """
+
+    grid: RayGrid
+    occupied: NDArray[np.bool_]
+    reach: FloatArray
+    range_margin: float
+    range_margin_m: float
+
+    @classmethod
+    def from_points(cls, points: FloatArray, options: CalibrationOptions) -> SensorWindow:
+        grid = RayGrid.from_degrees(options.ray_resolution_deg)
+        reach = grid.farthest_range_image(points)
+        occupied = grid.dilate_max(reach, options.window_dilation) > 0
+        return cls(grid, occupied, reach, options.range_margin, options.range_margin_m)
+
+    def inside(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """(N,) True where a point's ray lies inside the (dilated) angular window."""
+        flat, _ = self.grid.cells(points)
+        out = np.zeros(len(flat), dtype=bool)
+        ok = flat >= 0
+        out[ok] = self.occupied.reshape(-1)[flat[ok]]
+        return out
+
+    def visible(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """(N,) True where the sensor saw along the point's ray at least as far as the point."""
+        reach, rng = self.grid.lookup(self.reach, points)
+        reach = np.nan_to_num(reach, nan=0.0)
+        return (reach > 0) & (rng <= reach * (1.0 + self.range_margin) + self.range_margin_m)
+
+
+@dataclass(frozen=True, eq=False)
+class MeasuredCloud:
+    """The measured metric cloud, prepared once: points, KD-tree, sensor window, statistics.
+
+    ``spacing``: median nearest-neighbour distance (m) of a subsample; ``median_range``: median
+    distance from the origin (m); ``extent``: RMS distance from the centroid (m), used to make
+    translation steps comparable with rotation and log-scale steps.
+    """
+
+    points: FloatArray
+    tree: cKDTree
+    window: SensorWindow
+    spacing: float
+    median_range: float
+    extent: float
+    options_key: tuple[float, int, float, float]
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def inlier_distance(self, options: CalibrationOptions) -> float:
+        """The distance (m) under which a measured point counts as overlapped."""
+        if options.inlier_distance is not None:
+            return float(options.inlier_distance)
+        return max(3.0 * self.spacing, 0.02 * self.median_range, 1e-6)
+
+    def for_options(self, options: CalibrationOptions) -> MeasuredCloud:
+        """The same cloud with its window rebuilt if ``options`` ask for a different one (tree kept)."""
+        if _window_key(options) == self.options_key:
+            return self
+        return MeasuredCloud(
+            self.points,
+            self.tree,
+            SensorWindow.from_points(self.points, options),
+            self.spacing,
+            self.median_range,
+            self.extent,
+            _window_key(options),
+        )
+
+
+def prepare_measured(
+    measured: PointCloud | ArrayLike, options: CalibrationOptions | None = None
+) -> MeasuredCloud:
+    """Build the KD-tree, sensor window and statistics of a measured ``start``-frame cloud once."""
+    options = options or CalibrationOptions()
+    if isinstance(measured, PointCloud):
+        if measured.frame is not Frame.START:
+            raise ValidationError(
+                f"the measured cloud must be in the 'start' frame, but it is in {measured.frame}"
+            )
+        points = measured.points
+    else:
+        points = np.asarray(measured, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
+            raise ValidationError(
+                f"measured points must be a finite (N, 3) array, but got shape {points.shape}"
+            )
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    spacing = _median_spacing(points, tree)
+    ranges = np.linalg.norm(points, axis=1)
+    median_range = float(np.median(ranges)) if len(points) else 0.0
+    extent = (
+        float(np.sqrt(np.mean(np.sum((points - points.mean(axis=0)) ** 2, axis=1)))) if len(points) else 1.0
+    )
+    return MeasuredCloud(
+        points,
+        tree,
+        SensorWindow.from_points(points, options),
+        spacing,
+        median_range,
+        max(extent, 1e-6),
+        _window_key(options),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class PairSet:
+    """Trimmed pairs found at one transform, ready for an estimator.
+
+    ``source`` (M, 3): imagined points in the ICP loop's base coordinates (before the transform);
+    ``target`` (M, 3): their measured partners; ``weights`` (M,) sum to 1, so
+    ``objective = Σ w·d²`` is ½·(trimmed forward MSE + trimmed backward MSE) in m² (one
+    direction's MSE when the other has no pairs). ``backward_distances`` holds every backward
+    query's distance, untrimmed, for the overlap figure.
+    """
+
+    source: FloatArray
+    target: FloatArray
+    weights: FloatArray
+    distances: FloatArray
+    n_forward: int
+    n_backward: int
+    backward_distances: FloatArray
+
+    @property
+    def objective(self) -> float:
+        return float(np.sum(self.weights * self.distances**2))
+
+    @property
+    def rmse(self) -> float:
+        """Trimmed RMS correspondence distance (m), lower is better."""
+        return math.sqrt(self.objective)
+
+    def overlap(self, inlier_distance: float) -> float:
+        """Fraction of backward-queried measured points within ``inlier_distance`` of the imagined cloud."""
+        if len(self.backward_distances) == 0:
+            return 0.0
+        return float(np.mean(self.backward_distances <= inlier_distance))
+
+
+class CorrespondenceFinder:
+    """The fixed point sets of one ICP round; :meth:`find` pairs them up at a transform.
+
+    Sets stay fixed within a round (that is what makes the trimmed objective non-increasing):
+    ``forward_source`` (imagined, base coordinates), ``tree_source`` (imagined points the
+    backward queries search), ``backward_targets`` (measured points).
+    """
+
+    def __init__(
+        self,
+        forward_source: FloatArray,
+        tree_source: FloatArray,
+        backward_targets: FloatArray,
+        measured: MeasuredCloud,
+        trim_forward: float,
+        trim_backward: float,
+    ) -> None:
+        self.forward_source = forward_source
+        self.tree_source = tree_source
+        self.backward_targets = backward_targets
+        self.measured = measured
+        self.trim_forward = trim_forward
+        self.trim_backward = trim_backward
+
+    @classmethod
+    def for_round(
+        cls,
+        source: FloatArray,
+        transform: ScaledTransform,
+        measured: MeasuredCloud,
+        options: CalibrationOptions,
+        rng: np.random.Generator,
+        backward_targets: FloatArray,
+    ) -> CorrespondenceFinder:
+        """Crop and subsample ``source`` for a round that starts at ``transform``."""
+        mapped = transform.apply(source)
+        inside = measured.window.inside(mapped)
+        visible = inside & measured.window.visible(mapped)
+        forward_idx = subsample(np.flatnonzero(visible), options.icp_points, rng)
+        tree_pool = np.flatnonzero(inside)
+        if len(tree_pool) == 0:
+            tree_pool = np.arange(len(source))
+        tree_idx = subsample(tree_pool, options.tree_points, rng)
+        return cls(
+            source[forward_idx],
+            source[tree_idx],
+            backward_targets,
+            measured,
+            options.trim_forward,
+            options.trim_backward,
+        )
+
+    def find(self, transform: ScaledTransform) -> PairSet:
+        sources, targets, dists, weights = [], [], [], []
+        n_f = n_b = 0
+        backward_all = np.zeros(0)
+        if len(self.forward_source):
+            d_f, j_f = self.measured.tree.query(transform.apply(self.forward_source), workers=1)
+            keep = trimmed_indices(d_f, self.trim_forward)
+            n_f = len(keep)
+            sources.append(self.forward_source[keep])
+            targets.append(self.measured.points[j_f[keep]])
+            dists.append(d_f[keep])
+        if len(self.tree_source) and len(self.backward_targets):
+            tree = cKDTree(transform.apply(self.tree_source), balanced_tree=False, compact_nodes=False)
+            d_b, j_b = tree.query(self.backward_targets, workers=1)
+            backward_all = d_b
+            keep = trimmed_indices(d_b, self.trim_backward)
+            n_b = len(keep)
+            sources.append(self.tree_source[j_b[keep]])
+            targets.append(self.backward_targets[keep])
+            dists.append(d_b[keep])
+        share = 0.5 if (n_f and n_b) else 1.0
+        if n_f:
+            weights.append(np.full(n_f, share / n_f))
+        if n_b:
+            weights.append(np.full(n_b, share / n_b))
+        if not sources:
+            empty = np.zeros((0, 3))
+            return PairSet(empty, empty, np.zeros(0), np.zeros(0), 0, 0, backward_all)
+        return PairSet(
+            np.concatenate(sources),
+            np.concatenate(targets),
+            np.concatenate(weights),
+            np.concatenate(dists),
+            n_f,
+            n_b,
+            backward_all,
+        )
+
+
+def trimmed_indices(distances: FloatArray, keep_fraction: float) -> NDArray[np.intp]:
+    """Indices of the ceil(keep_fraction · N) smallest distances (all of them when the fraction is 1)."""
+    n = len(distances)
+    k = min(n, max(1, math.ceil(keep_fraction * n))) if n else 0
+    if k >= n:
+        return np.arange(n)
+    return np.argpartition(distances, k - 1)[:k]
+
+
+def subsample(indices: NDArray[np.intp], limit: int, rng: np.random.Generator) -> NDArray[np.intp]:
+    """At most ``limit`` of ``indices``, drawn without replacement and kept in order."""
+    if len(indices) <= limit:
+        return indices
+    return np.sort(rng.choice(indices, size=limit, replace=False))
+
+
+def _median_spacing(points: FloatArray, tree: cKDTree) -> float:
+    if len(points) < 2:
+        return 0.0
+    step = max(1, len(points) // _SPACING_SAMPLE)
+    d, _ = tree.query(points[::step], k=2, workers=1)
+    return float(np.median(d[:, 1]))
+
+
+def _window_key(options: CalibrationOptions) -> tuple[float, int, float, float]:
+    return (options.ray_resolution_deg, options.window_dilation, options.range_margin, options.range_margin_m)

@@ -1,0 +1,199 @@
+"""One trimmed ICP loop for every estimator: correspondences, estimate, repeat.
+
+A run has ``rounds``; each round crops and subsamples the imagined cloud at the transform it
+starts from (see :mod:`tadreamer.calibration.correspondences`) and keeps those sets fixed, then
+alternates fresh nearest-neighbour pairs with an estimator step, accelerated by safeguarded
+Anderson extrapolation. Within a round the trimmed objective never increases: new pairs are at
+least as close as the old ones, an estimator step never worsens the objective on fixed pairs,
+and an extrapolated step is only taken when it does not increase the objective.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from tadreamer.calibration.correspondences import CorrespondenceFinder, MeasuredCloud, PairSet
+from tadreamer.calibration.estimators import Estimator
+from tadreamer.calibration.options import CalibrationOptions, ConvergenceCriteria
+from tadreamer.calibration.transform import ScaledTransform
+from tadreamer.frames import FloatArray
+
+__all__ = ["IcpIteration", "IcpResult", "IterationCallback", "run_icp"]
+
+
+@dataclass(frozen=True)
+class IcpIteration:
+    """What the per-iteration callback receives.
+
+    ``stage``: "stage1", "stage2", "isotropic"…; ``round`` and ``iteration`` count from 0
+    (iteration 0 is the round's starting transform); ``objective`` (m²) and ``rmse`` (m) are the
+    trimmed figures at ``transform`` with fresh pairs; ``pairs``: kept forward + backward pairs.
+    """
+
+    stage: str
+    round: int
+    iteration: int
+    objective: float
+    rmse: float
+    transform: ScaledTransform
+    pairs: int
+
+
+IterationCallback = Callable[[IcpIteration], None]
+
+
+@dataclass(frozen=True, eq=False)
+class IcpResult:
+    """Final transform, its last pairs, total estimator updates, and whether the last round converged."""
+
+    transform: ScaledTransform
+    pairs: PairSet
+    iterations: int
+    converged: bool
+    objectives: tuple[float, ...]
+
+
+def run_icp(
+    source: FloatArray,
+    measured: MeasuredCloud,
+    estimator: Estimator,
+    initial: ScaledTransform,
+    options: CalibrationOptions,
+    rng: np.random.Generator,
+    backward_targets: FloatArray,
+    *,
+    stage: str,
+    rounds: int | None = None,
+    callback: IterationCallback | None = None,
+) -> IcpResult:
+    """Refine ``initial`` (mapping base points ``source`` (N, 3) into the measured frame)."""
+    transform = initial
+    criteria = options.criteria
+    total = 0
+    converged = False
+    objectives: list[float] = []
+    pairs: PairSet | None = None
+    for round_index in range(rounds or options.icp_rounds):
+        finder = CorrespondenceFinder.for_round(source, transform, measured, options, rng, backward_targets)
+        transform, pairs, updates, converged, history = _round(
+            finder,
+            estimator,
+            transform,
+            criteria,
+            measured.extent,
+            stage,
+            round_index,
+            callback,
+            options.anderson_depth,
+        )
+        total += updates
+        objectives.extend(history)
+    assert pairs is not None
+    return IcpResult(transform, pairs, total, converged, tuple(objectives))
+
+
+def _round(
+    finder: CorrespondenceFinder,
+    estimator: Estimator,
+    transform: ScaledTransform,
+    criteria: ConvergenceCriteria,
+    extent: float,
+    stage: str,
+    round_index: int,
+    callback: IterationCallback | None,
+    depth: int,
+) -> tuple[ScaledTransform, PairSet, int, bool, list[float]]:
+    """One round of safeguarded Anderson-accelerated trimmed ICP.
+
+    The plain ICP step (fresh pairs, then the estimator) is a fixed-point map G. Anderson
+    acceleration (Walker & Ni 2011; used for ICP by Zhang et al. 2019) extrapolates from the
+    last ``depth`` steps in the parameters (log s, rotation vector, t / extent). The candidate is
+    kept only if its trimmed objective, with fresh pairs, is not above the current one;
+    otherwise the plain step is taken and the history restarts. So the objective never
+    increases, and ``depth=0`` is plain ICP.
+    """
+    pairs = finder.find(transform)
+    objective = pairs.objective
+    history = [objective]
+    _notify(callback, stage, round_index, 0, pairs, transform)
+    xs: list[FloatArray] = []
+    gs: list[FloatArray] = []
+    updates = 0
+    while True:
+        if len(pairs.weights) < 3:
+            return transform, pairs, updates, False, history
+        if updates >= criteria.max_iterations:
+            return transform, pairs, updates, False, history
+        plain = estimator.estimate(pairs.source, pairs.target, pairs.weights, transform)
+        x, g = _params(transform, extent), _params(plain, extent)
+        xs, gs = [*xs, x][-(depth + 1) :], [*gs, g][-(depth + 1) :]
+        candidate, candidate_pairs = plain, None
+        if depth > 0 and len(xs) > 1:
+            accelerated = _transform(_anderson(xs, gs), extent)
+            if accelerated is not None and _within(accelerated, estimator):
+                trial = finder.find(accelerated)
+                if trial.objective <= objective and len(trial.weights) >= 3:
+                    candidate, candidate_pairs = accelerated, trial
+        if candidate_pairs is None:
+            candidate_pairs = finder.find(plain)
+            if candidate is plain and len(xs) > 1:
+                xs, gs = [x], [g]
+        step = candidate.change_from(transform, extent)
+        previous = objective
+        transform, pairs, objective = candidate, candidate_pairs, candidate_pairs.objective
+        updates += 1
+        history.append(objective)
+        _notify(callback, stage, round_index, updates, pairs, transform)
+        if previous - objective <= criteria.relative_objective * previous or step < criteria.parameter_change:
+            return transform, pairs, updates, True, history
+
+
+def _notify(
+    callback: IterationCallback | None,
+    stage: str,
+    round_index: int,
+    iteration: int,
+    pairs: PairSet,
+    transform: ScaledTransform,
+) -> None:
+    if callback is not None:
+        objective = pairs.objective
+        callback(
+            IcpIteration(
+                stage, round_index, iteration, objective, math.sqrt(objective), transform, len(pairs.weights)
+            )
+        )
+
+
+def _params(transform: ScaledTransform, extent: float) -> FloatArray:
+    rotvec = Rotation.from_matrix(transform.rotation).as_rotvec()
+    return np.concatenate([np.log(transform.scale), rotvec, transform.translation / extent])
+
+
+def _transform(params: FloatArray, extent: float) -> ScaledTransform | None:
+    if not np.all(np.isfinite(params)) or np.linalg.norm(params[3:6]) >= math.pi:
+        return None
+    return ScaledTransform(
+        np.exp(params[:3]), Rotation.from_rotvec(params[3:6]).as_matrix(), params[6:] * extent
+    )
+
+
+def _anderson(xs: list[FloatArray], gs: list[FloatArray]) -> FloatArray:
+    """Type-II Anderson mixing of the fixed-point iterates (x_i, g_i = G(x_i))."""
+    G = np.stack(gs, axis=1)
+    F = G - np.stack(xs, axis=1)
+    dF, dG = np.diff(F, axis=1), np.diff(G, axis=1)
+    gamma, *_ = np.linalg.lstsq(dF, F[:, -1], rcond=None)
+    return G[:, -1] - dG @ gamma
+
+
+def _within(transform: ScaledTransform, estimator: Estimator) -> bool:
+    lower, upper = estimator.bounds
+    return bool(
+        np.all(transform.scale >= lower * (1 - 1e-12)) and np.all(transform.scale <= upper * (1 + 1e-12))
+    )

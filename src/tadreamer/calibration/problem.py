@@ -1,0 +1,110 @@
+"""The validated inputs every calibration method works on, and what a method hands back."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from tadreamer.calibration.correspondences import MeasuredCloud, PairSet, subsample
+from tadreamer.calibration.icp import IterationCallback
+from tadreamer.calibration.options import CalibrationOptions
+from tadreamer.calibration.result import Stage1Result
+from tadreamer.calibration.transform import ScaledTransform
+from tadreamer.frames import FloatArray
+
+__all__ = ["CalibrationMethod", "CalibrationProblem", "MethodOutcome", "axis_spread_warning"]
+
+AXES = "xyz"
+
+
+@dataclass(eq=False)
+class CalibrationProblem:
+    """Imagined points (N, 3) and the prepared measured cloud, both in ``start``; hfovs in rad.
+
+    ``backward_targets`` is the measured subsample the backward correspondences query; it is
+    drawn once from the seed so every stage and method sees the same one. ``rng`` feeds every
+    other subsample (seeded, so a run is deterministic).
+    """
+
+    imagined: FloatArray
+    measured: MeasuredCloud
+    image_hfov: float
+    camera_hfov: float | None
+    options: CalibrationOptions
+    rng: np.random.Generator = field(init=False)
+    backward_targets: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.rng = np.random.default_rng(self.options.seed)
+        idx = subsample(np.arange(len(self.measured)), self.options.icp_points, self.rng)
+        self.backward_targets = self.measured.points[idx]
+        self._order: np.ndarray | None = None
+
+    def imagined_sample(self, count: int) -> FloatArray:
+        """The first ``count`` imagined points of one seeded random order (the same for every caller)."""
+        if count >= len(self.imagined):
+            return self.imagined
+        if self._order is None:
+            self._order = np.random.default_rng(self.options.seed + 1).permutation(len(self.imagined))
+        return self.imagined[self._order[:count]]
+
+    @property
+    def composite_bounds(self) -> tuple[FloatArray, FloatArray]:
+        lo, hi = self.options.scale_bounds
+        return np.full(3, lo), np.full(3, hi)
+
+
+@dataclass(frozen=True, eq=False)
+class MethodOutcome:
+    """A method's map and bookkeeping; :func:`tadreamer.calibration.calibrate` adds quality figures."""
+
+    transform: ScaledTransform
+    stage1: Stage1Result
+    stage2_scale: FloatArray
+    iterations: int
+    converged: bool
+    warnings: tuple[str, ...]
+    stage1_s: float
+    stage2_s: float
+    pairs: PairSet | None = None
+
+
+class CalibrationMethod(Protocol):
+    """A calibration strategy selected by name (see :mod:`tadreamer.calibration.registry`)."""
+
+    name: str
+    summary: str
+
+    def solve(self, problem: CalibrationProblem, callback: IterationCallback | None) -> MethodOutcome: ...
+
+
+def axis_spread_warning(
+    points: FloatArray, ratio: float, *, about_origin: bool
+) -> tuple[np.ndarray, list[str]]:
+    """Axes along which ``points`` barely spread (a scale there is unobservable) and warnings.
+
+    Spread is the RMS distance along the axis from the centroid (or from the origin when
+    ``about_origin``, for scale-only fits). An axis is flagged when its spread is below
+    ``ratio`` times the largest axis spread.
+    """
+    if len(points) < 3:
+        return np.zeros(3, dtype=bool), []
+    centred = points if about_origin else points - points.mean(axis=0)
+    spread = np.sqrt(np.mean(centred**2, axis=0))
+    top = float(spread.max())
+    flagged = spread < ratio * top if top > 0 else np.ones(3, dtype=bool)
+    warnings = [
+        f"unobservable-axis: the matched imagined points spread only {spread[k]:.3g} m along {AXES[k]} "
+        f"(vs {top:.3g} m along {AXES[int(np.argmax(spread))]}); the scene is nearly planar there, "
+        f"so the {AXES[k]} scale is poorly determined"
+        for k in range(3)
+        if flagged[k]
+    ]
+    return flagged, warnings
+
+
+def elapsed(start: float, now: float) -> float:
+    return max(0.0, now - start) if math.isfinite(start) else 0.0

@@ -1,0 +1,150 @@
+"""Global coarse-to-fine search for the initial scale, before any ICP.
+
+ICP only finds the basin it starts in, and a median depth ratio is a poor start when the
+imagined cloud reaches far beyond the sensor. So the initial scale is searched on a log grid
+over ``options.search_range``: ``search_grid`` values per free axis, then ``search_levels − 1``
+finer grids centred on the best cell. Candidates are scored by the same trimmed bidirectional
+objective as ICP, on small subsamples, all candidates of a level in one batched KD-tree query.
+The backward distance uses the imagined points nearest to the measured point in the imagined
+cloud's own coordinates; it is exact for isotropic candidates and an upper bound otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from tadreamer.calibration.correspondences import MeasuredCloud, subsample
+from tadreamer.calibration.options import CalibrationOptions
+from tadreamer.frames import FloatArray
+
+__all__ = ["ScaleSearch", "search_scale"]
+
+
+@dataclass(frozen=True)
+class ScaleSearch:
+    """Best scale (3,), its score (m²), how many candidates were scored, and whether the best
+    coarse candidate sat on the edge of the search range (then the true scale may lie outside)."""
+
+    scale: FloatArray
+    score: float
+    evaluations: int
+    at_edge: bool
+
+
+def search_scale(
+    imagined: FloatArray,
+    measured: MeasuredCloud,
+    measured_sample: FloatArray,
+    options: CalibrationOptions,
+    rng: np.random.Generator,
+    *,
+    kappa: float = 1.0,
+    isotropic: bool = False,
+) -> ScaleSearch:
+    """Search s = (s_h, κ·s_h, s_v) on a 2-D log grid (1-D s·(1, 1, 1) when ``isotropic``)."""
+    sample = _imagined_sample(imagined, measured, kappa, options, rng)
+    tree_points = sample[: 4 * options.search_points]
+    forward = sample[: options.search_points]
+    tree = cKDTree(tree_points, balanced_tree=False, compact_nodes=False)
+    backward = subsample(np.arange(len(measured_sample)), options.search_points, rng)
+    targets = measured_sample[backward]
+
+    lo, hi = (math.log(v) for v in options.search_range)
+    n = options.search_grid
+    centre = np.array([0.5 * (lo + hi)] * (1 if isotropic else 2))
+    half = 0.5 * (hi - lo)
+    best_log, best_score, evaluations, at_edge = centre, math.inf, 0, False
+    for level in range(options.search_levels):
+        axes = [np.linspace(c - half, c + half, n) for c in centre]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(centre))
+        grid = np.clip(grid, math.log(options.scale_bounds[0]), math.log(options.scale_bounds[1]))
+        scales = _scales_from_logs(grid, kappa, isotropic)
+        scores = score_scales(forward, tree, tree_points, targets, scales, measured, options)
+        evaluations += len(scales)
+        i = int(np.argmin(scores))
+        if scores[i] < best_score:
+            best_log, best_score = grid[i], float(scores[i])
+        if level == 0:
+            at_edge = bool(np.any(np.isclose(np.abs(grid[i] - centre), half)))
+        centre = best_log
+        half = 2.0 * half / (n - 1)
+    return ScaleSearch(
+        _scales_from_logs(best_log[None], kappa, isotropic)[0], best_score, evaluations, at_edge
+    )
+
+
+def score_scales(
+    forward: FloatArray,
+    tree: cKDTree,
+    tree_points: FloatArray,
+    targets: FloatArray,
+    scales: FloatArray,
+    measured: MeasuredCloud,
+    options: CalibrationOptions,
+) -> FloatArray:
+    """Trimmed bidirectional objective (m²) of each candidate scale (M, 3) → (M,)."""
+    m = len(scales)
+    # forward: scaled imagined points the sensor could see → nearest measured point
+    mapped = (forward[None, :, :] * scales[:, None, :]).reshape(-1, 3)
+    visible = measured.window.visible(mapped)
+    d_f = np.full(len(mapped), np.inf)
+    if visible.any():
+        d_f[visible], _ = measured.tree.query(mapped[visible], workers=1)
+    forward_mse = _trimmed_row_means(d_f.reshape(m, -1) ** 2, options.trim_forward)
+    # backward: measured point → nearest imagined point, found in imagined coordinates
+    unscaled = (targets[None, :, :] / scales[:, None, :]).reshape(-1, 3)
+    _, j = tree.query(unscaled, workers=1)
+    partner = tree_points[j].reshape(m, -1, 3) * scales[:, None, :]
+    d_b2 = np.sum((partner - targets[None]) ** 2, axis=2)
+    backward_mse = _trimmed_row_means(d_b2, options.trim_backward)
+    return np.where(np.isfinite(forward_mse), 0.5 * (forward_mse + backward_mse), backward_mse)
+
+
+def _trimmed_row_means(squared: FloatArray, keep: float) -> FloatArray:
+    """Per row: mean of the ceil(keep · n_finite) smallest finite values (inf when none)."""
+    finite = np.isfinite(squared)
+    counts = finite.sum(axis=1)
+    k = np.minimum(counts, np.maximum(1, np.ceil(keep * counts).astype(np.int64)))
+    ordered = np.sort(np.where(finite, squared, np.inf), axis=1)
+    csum = np.cumsum(np.where(np.isfinite(ordered), ordered, 0.0), axis=1)
+    rows = np.arange(len(squared))
+    out = np.full(len(squared), np.inf)
+    ok = counts > 0
+    out[ok] = csum[rows[ok], k[ok] - 1] / k[ok]
+    return out
+
+
+def _scales_from_logs(logs: FloatArray, kappa: float, isotropic: bool) -> FloatArray:
+    if isotropic:
+        s = np.exp(logs[:, 0])
+        return np.stack([s, s, s], axis=1)
+    h, v = np.exp(logs[:, 0]), np.exp(logs[:, 1])
+    return np.stack([h, kappa * h, v], axis=1)
+
+
+def _imagined_sample(
+    imagined: FloatArray,
+    measured: MeasuredCloud,
+    kappa: float,
+    options: CalibrationOptions,
+    rng: np.random.Generator,
+) -> FloatArray:
+    """Up to 4 × search_points imagined points whose azimuth (after κ) the sensor covered.
+
+    Azimuth does not depend on the candidate scale once κ is fixed, so this crop holds for
+    every candidate; elevation and range are checked per candidate in :func:`score_scales`.
+    """
+    window = measured.window
+    columns = window.occupied.any(axis=0)
+    flat, _ = window.grid.cells(imagined * np.array([1.0, kappa, 1.0]))
+    n_az = window.grid.shape[1]
+    inside = (flat >= 0) & columns[np.maximum(flat, 0) % n_az]
+    pool = np.flatnonzero(inside)
+    if len(pool) == 0:
+        pool = np.arange(len(imagined))
+    picked = subsample(pool, 4 * options.search_points, rng)
+    return imagined[rng.permutation(picked)]
