@@ -52,23 +52,26 @@ def run_stage2(
     mapped = initial.apply(problem.imagined)
     visible = problem.measured.window.visible(mapped)
     locked, warnings = axis_spread_warning(mapped[visible], options.observability_ratio, about_origin=False)
-    start_map = _best_hypothesis(problem, initial, lower, upper)
-    warm = run_icp(
-        problem.imagined,
-        problem.measured,
-        IsotropicSimilarityEstimator(lower, upper, shape=start_map.scale),
-        start_map,
-        options,
-        problem.rng,
-        problem.backward_targets,
-        stage="stage2-warmup",
-        callback=callback,
-    )
+    start_map, warm_iterations = initial, 0
+    if not locked.any():  # the multi-start and warm-up would move a locked axis too
+        best = _best_hypothesis(problem, initial, lower, upper)
+        warm = run_icp(
+            problem.imagined,
+            problem.measured,
+            IsotropicSimilarityEstimator(lower, upper, shape=best.scale),
+            best,
+            options,
+            problem.rng,
+            problem.backward_targets,
+            stage="stage2-warmup",
+            callback=callback,
+        )
+        start_map, warm_iterations = warm.transform, warm.iterations
     icp = run_icp(
         problem.imagined,
         problem.measured,
         AnisotropicSimilarityEstimator(lower, upper, locked),
-        warm.transform,
+        start_map,
         options,
         problem.rng,
         problem.backward_targets,
@@ -78,7 +81,7 @@ def run_stage2(
     return Stage2Outcome(
         icp.transform,
         icp.transform.scale / initial.scale,
-        warm.iterations + icp.iterations,
+        warm_iterations + icp.iterations,
         icp.converged,
         tuple(w + " (kept at its stage-1 value)" for w in warnings),
         time.perf_counter() - start,

@@ -1,0 +1,148 @@
+"""Closed-form estimators: exact recovery with known correspondences, never a worse objective."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from tadreamer.calibration.estimators import (
+    AnisotropicSimilarityEstimator,
+    CoupledScaleEstimator,
+    IsotropicSimilarityEstimator,
+    weighted_kabsch,
+    weighted_objective,
+)
+from tadreamer.calibration.transform import ScaledTransform, rotation_angle
+
+LOW, HIGH = np.full(3, 0.01), np.full(3, 100.0)
+
+
+def _points(rng, n=400):
+    return rng.uniform(-5, 5, (n, 3)) + np.array([6.0, 0.0, 0.0])
+
+
+def _uniform(n):
+    return np.full(n, 1.0 / n)
+
+
+def test_coupled_scale_exact(rng):
+    p = _points(rng)
+    truth = np.array([1.3, 1.3 * 0.7, 0.8])
+    est = CoupledScaleEstimator(0.7, LOW, HIGH).estimate(
+        p, p * truth, _uniform(len(p)), ScaledTransform.identity()
+    )
+    assert np.allclose(est.scale, truth, rtol=1e-10)
+    assert np.allclose(est.rotation, np.eye(3)) and np.allclose(est.translation, 0)
+
+
+def test_coupled_scale_clips_to_bounds(rng):
+    p = _points(rng)
+    est = CoupledScaleEstimator(1.0, np.full(3, 0.5), np.full(3, 2.0)).estimate(
+        p, p * 5.0, _uniform(len(p)), ScaledTransform.identity()
+    )
+    assert np.allclose(est.scale, 2.0)
+
+
+def test_anisotropic_exact_recovery(rng):
+    p = _points(rng)
+    R = Rotation.from_rotvec([0.05, -0.1, 0.12]).as_matrix()
+    truth = ScaledTransform([1.4, 0.7, 1.1], R, [0.3, -0.2, 0.1])
+    est = AnisotropicSimilarityEstimator(LOW, HIGH, inner_iterations=500, inner_tolerance=0.0).estimate(
+        p, truth.apply(p), _uniform(len(p)), ScaledTransform.identity()
+    )
+    assert np.allclose(est.scale, truth.scale, rtol=1e-6)
+    assert rotation_angle(est.rotation @ R.T) < 1e-6
+    assert np.allclose(est.translation, truth.translation, atol=1e-6)
+
+
+def test_isotropic_exact_recovery(rng):
+    p = _points(rng)
+    R = Rotation.from_rotvec([0.2, 0.1, -0.3]).as_matrix()
+    truth = ScaledTransform([1.7] * 3, R, [1.0, 2.0, -0.5])
+    est = IsotropicSimilarityEstimator(0.01, 100.0).estimate(p, truth.apply(p), _uniform(len(p)), truth)
+    assert np.allclose(est.scale, 1.7) and rotation_angle(est.rotation @ R.T) < 1e-9
+    assert np.allclose(est.translation, truth.translation)
+
+
+def test_isotropic_keeps_shape(rng):
+    p = _points(rng)
+    shape = np.array([1.0, 0.5, 2.0])
+    truth = ScaledTransform(1.3 * shape, np.eye(3), [0.1, 0.0, 0.0])
+    est = IsotropicSimilarityEstimator(LOW, HIGH, shape=shape).estimate(
+        p, truth.apply(p), _uniform(len(p)), ScaledTransform.from_scale(shape)
+    )
+    assert np.allclose(est.scale, truth.scale) and np.allclose(est.translation, truth.translation)
+
+
+def test_weighted_kabsch_ignores_zero_weight_outliers(rng):
+    p = _points(rng)
+    R = Rotation.from_rotvec([0.0, 0.0, 0.4]).as_matrix()
+    q = p @ R.T + 1.0
+    q[:50] += rng.normal(0, 10, (50, 3))
+    w = np.ones(len(p))
+    w[:50] = 0
+    R_est, t_est = weighted_kabsch(p, q, w)
+    assert rotation_angle(R_est @ R.T) < 1e-9 and np.allclose(t_est, 1.0)
+
+
+transforms = st.builds(
+    lambda s, rv, t, seed: (np.array(s), np.array(rv), np.array(t), seed),
+    st.lists(st.floats(0.3, 3.0), min_size=3, max_size=3),
+    st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3),
+    st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3),
+    st.integers(0, 2**16),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(transforms, st.floats(0.0, 2.0))
+def test_estimators_never_increase_the_objective(sample, noise):
+    """For any fixed noisy weighted pairs and any start, a step does not raise Σ w‖T(p) − q‖²."""
+    s, rv, t, seed = sample
+    rng = np.random.default_rng(seed)
+    p = _points(rng, 200)
+    truth = ScaledTransform(s, Rotation.from_rotvec(rv).as_matrix(), t)
+    q = truth.apply(p) + rng.normal(0, noise, p.shape)
+    w = rng.random(len(p))
+    w /= w.sum()
+    start = ScaledTransform(
+        rng.uniform(0.5, 2.0, 3), Rotation.random(random_state=seed).as_matrix(), rng.normal(size=3)
+    )
+    f0 = weighted_objective(start, p, q, w)
+    aniso = AnisotropicSimilarityEstimator(LOW, HIGH).estimate(p, q, w, start)
+    assert weighted_objective(aniso, p, q, w) <= f0 * (1 + 1e-12)
+    iso = IsotropicSimilarityEstimator(0.01, 100.0).estimate(p, q, w, start)
+    assert weighted_objective(iso, p, q, w) <= f0 * (1 + 1e-12)
+    coupled_start = ScaledTransform.from_scale([1.0, 0.8, 1.2])
+    coupled = CoupledScaleEstimator(0.8, LOW, HIGH).estimate(p, q, w, coupled_start)
+    assert weighted_objective(coupled, p, q, w) <= weighted_objective(coupled_start, p, q, w) * (1 + 1e-12)
+    assert np.isclose(coupled.scale[1], 0.8 * coupled.scale[0])
+
+
+@settings(max_examples=25, deadline=None)
+@given(transforms)
+def test_coupled_closed_form_is_the_minimum(sample):
+    """Perturbing the closed-form (s_h, s_v) in any direction never lowers the objective."""
+    s, _, _, seed = sample
+    rng = np.random.default_rng(seed)
+    p = _points(rng, 150)
+    q = p * s + rng.normal(0, 0.3, p.shape)
+    w = _uniform(len(p))
+    best = CoupledScaleEstimator(1.3, LOW, HIGH).estimate(p, q, w, ScaledTransform.identity())
+    f = weighted_objective(best, p, q, w)
+    for dh, dv in ((1e-3, 0), (-1e-3, 0), (0, 1e-3), (0, -1e-3)):
+        h, v = best.scale[0] * (1 + dh), best.scale[2] * (1 + dv)
+        other = ScaledTransform.from_scale([h, 1.3 * h, v])
+        assert weighted_objective(other, p, q, w) >= f
+
+
+def test_locked_axis_keeps_its_scale(rng):
+    p = _points(rng)
+    truth = ScaledTransform([1.2, 0.9, 1.5], np.eye(3), [0.0, 0.0, 0.3])
+    locked = np.array([False, False, True])
+    start = ScaledTransform.from_scale([1.0, 1.0, 1.1])
+    est = AnisotropicSimilarityEstimator(LOW, HIGH, locked=locked).estimate(
+        p, truth.apply(p), _uniform(len(p)), start
+    )
+    assert est.scale[2] == pytest.approx(1.1)

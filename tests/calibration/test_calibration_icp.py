@@ -1,0 +1,117 @@
+"""The trimmed ICP loop: tested defaults, a non-increasing objective, the callback, the shrink trap."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from tadreamer.calibration import CalibrationOptions, ConvergenceCriteria, calibrate
+from tadreamer.calibration.correspondences import prepare_measured, trimmed_indices
+from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator, CoupledScaleEstimator
+from tadreamer.calibration.icp import run_icp
+from tadreamer.calibration.problem import CalibrationProblem
+from tadreamer.calibration.synthetic import make_case
+from tadreamer.calibration.transform import ScaledTransform
+from tadreamer.errors import ValidationError
+
+
+def test_convergence_criteria_defaults():
+    c = ConvergenceCriteria()
+    assert (c.max_iterations, c.relative_objective, c.parameter_change) == (60, 1e-6, 1e-5)
+    assert "max_iterations=60" in repr(c)
+
+
+def test_option_defaults_are_pinned():
+    o = CalibrationOptions()
+    assert o.scale_bounds == (0.02, 50.0) and o.stage2_scale_bounds == (0.5, 2.0)
+    assert o.search_range == (0.1, 10.0) and (o.search_grid, o.search_levels) == (9, 3)
+    assert (o.icp_points, o.tree_points, o.icp_rounds, o.anderson_depth) == (3000, 12000, 2, 5)
+    assert (o.trim_forward, o.trim_backward) == (0.6, 0.8)
+    assert (o.range_margin, o.range_margin_m, o.window_dilation, o.ray_resolution_deg) == (0.0, 0.0, 2, 1.0)
+    assert (o.hypothesis_grid, o.hypothesis_range) == (5, 1.5)
+    assert o.criteria == ConvergenceCriteria() and o.seed == 0
+    assert o.to_dict()["criteria"]["max_iterations"] == 60
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("scale_bounds", (2.0, 1.0), "scale_bounds"),
+        ("stage2_scale_bounds", (1.1, 2.0), "contain 1.0"),
+        ("trim_forward", 0.0, "trim_forward"),
+        ("icp_points", 3, "icp_points"),
+        ("inlier_distance", -1.0, "inlier_distance"),
+    ],
+)
+def test_bad_options_name_the_field(field, value, message):
+    with pytest.raises(ValidationError, match=message):
+        CalibrationOptions(**{field: value})
+
+
+def test_trimmed_indices_keep_the_closest():
+    d = np.array([5.0, 1.0, 3.0, 2.0, 4.0])
+    assert sorted(trimmed_indices(d, 0.6)) == [1, 2, 3]
+    assert len(trimmed_indices(d, 1.0)) == 5 and len(trimmed_indices(np.zeros(0), 0.5)) == 0
+
+
+@pytest.mark.parametrize("depth", [0, 5])
+def test_objective_never_increases_within_a_round(depth):
+    case = make_case(2, n_imagined=6000, n_measured=3000)
+    options = dataclasses.replace(CalibrationOptions(), anderson_depth=depth)
+    problem = CalibrationProblem(
+        case.imagined.points, prepare_measured(case.measured, options), case.image_hfov, None, options
+    )
+    seen = []
+    start = ScaledTransform.from_scale(case.truth.scale * np.array([0.9, 1.1, 0.85]))
+    result = run_icp(
+        problem.imagined,
+        problem.measured,
+        AnisotropicSimilarityEstimator(np.full(3, 0.02), np.full(3, 50.0)),
+        start,
+        options,
+        problem.rng,
+        problem.backward_targets,
+        stage="stage2",
+        rounds=2,
+        callback=seen.append,
+    )
+    assert result.iterations > 3
+    for r in (0, 1):
+        objectives = [it.objective for it in seen if it.round == r]
+        assert len(objectives) > 1
+        assert np.all(np.diff(objectives) <= 1e-12 * objectives[0])
+    assert seen[-1].transform is result.transform
+    assert seen[0].iteration == 0 and seen[0].stage == "stage2" and seen[0].pairs > 0
+
+
+def test_callback_sees_every_stage():
+    case = make_case(4, n_imagined=6000, n_measured=3000, max_rotation_deg=0, max_translation=0)
+    stages = set()
+    calibrate(case.imagined, case.measured, case.image_hfov, callback=lambda it: stages.add(it.stage))
+    assert {"stage1", "stage2-warmup", "stage2"} <= stages
+
+
+def _one_way_scale_icp(imagined, measured, kappa, start, iterations=60):
+    """The prototype's trap: every imagined point pulled to its nearest measured point."""
+    tree = cKDTree(measured)
+    estimator = CoupledScaleEstimator(kappa, np.full(3, 0.01), np.full(3, 100.0))
+    transform = ScaledTransform.from_scale(start)
+    weights = np.full(len(imagined), 1.0 / len(imagined))
+    for _ in range(iterations):
+        _, j = tree.query(transform.apply(imagined))
+        transform = estimator.estimate(imagined, measured[j], weights, transform)
+    return transform.scale
+
+
+def test_one_way_nearest_neighbours_shrink_but_ours_do_not():
+    """Imagined cloud reaching far beyond a short-range sensor (it sees ~35 % of it), R = I, t = 0."""
+    truth = ScaledTransform.from_scale([1.3, 0.9, 1.2])
+    case = make_case(
+        5, n_imagined=10000, n_measured=5000, overlap_range=(0.35, 0.35), truth=truth, outlier_fraction=0.0
+    )
+    kappa = truth.scale[1] / truth.scale[0]
+    naive = _one_way_scale_icp(case.imagined.points, case.measured.points, kappa, truth.scale)
+    assert np.all(naive < 0.9 * truth.scale)  # started at the truth, it still shrank by > 10 %
+    ours = calibrate(case.imagined, case.measured, case.image_hfov, method="stage1-only")
+    assert np.allclose(ours.scale, truth.scale, rtol=0.03)
