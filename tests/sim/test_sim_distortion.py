@@ -14,6 +14,7 @@ from tadreamer.sim.distortion import (
     Distortion,
     DistortionConfig,
     decompose_linear,
+    distortion_preset,
     fit_linear_map,
     movable_groups,
 )
@@ -127,3 +128,16 @@ def test_config_and_realisation_validation():
         DistortionConfig(vanish_probability=2.0)
     with pytest.raises(ValidationError, match="scale must be 3 positive"):
         Distortion(scale=np.array([1.0, -1.0, 1.0]))
+
+
+def test_presets():
+    scene = get_scenario("notice").scene
+    none = Distortion.sample(distortion_preset("none"), scene, np.random.default_rng(0))
+    np.testing.assert_allclose(none.scale, 1.0)
+    np.testing.assert_allclose(none.rotation, np.eye(3), atol=1e-12)
+    assert none.focal_error == 1.0 and not none.hallucinated and not none.vanished
+    linear = Distortion.sample(distortion_preset("linear"), scene, np.random.default_rng(0))
+    assert noiseless_has_no_noise(linear) and linear.depth_gamma == 1.0 and not linear.hallucinated
+    assert not np.allclose(linear.scale, 1.0)
+    with pytest.raises(ValidationError, match="unknown distortion preset 'wild'; expected one of: default"):
+        distortion_preset("wild")

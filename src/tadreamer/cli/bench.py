@@ -32,6 +32,14 @@ def calibration_command(
             "stage2-only); must include ours.",
         ),
     ] = None,
+    distortion: Annotated[
+        str,
+        typer.Option(
+            "--distortion",
+            help="Imagination error preset: 'default' (realistic: scale, tilt, FoV error, zoom creep, depth "
+            "warp, noise, hallucinated/vanished objects), 'linear' (only the invertible part), 'none'.",
+        ),
+    ] = "default",
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of the whole run (distortions, sensor noise).")
     ] = 0,
@@ -65,6 +73,7 @@ def calibration_command(
     row and the mean reduction of ours versus each other method."""
     from tadreamer.calibration import list_methods
     from tadreamer.sim.camera import CameraConfig
+    from tadreamer.sim.distortion import distortion_preset
     from tadreamer.sim.imagination import ImaginationConfig
     from tadreamer.sim.scenarios import list_scenarios
     from tadreamer.sim.table2 import DEFAULT_METHODS, Table2Config, parse_list, run_table2
@@ -73,6 +82,7 @@ def calibration_command(
         scenarios=parse_list(scenarios, list_scenarios(), "scenarios") or tuple(list_scenarios()),
         methods=parse_list(methods, list_methods(), "methods") or DEFAULT_METHODS,
         seed=seed,
+        distortion=distortion_preset(distortion),
         stride=stride,
         depth_source=depth_from,
         use_camera_hfov=camera_hfov,
@@ -80,14 +90,14 @@ def calibration_command(
     )
     result = run_table2(cfg, progress=lambda line: err_console.print(line, highlight=False))
 
-    table = Table(title=f"Table II in simulation — MADE (m) / MARDE (%), seed {seed} (simulated)")
+    title = f"Table II in simulation — MADE (m) / MARDE (%), {distortion} distortion, seed {seed} (simulated)"
+    table = Table(title=title)
     table.add_column("scenario")
     for m in cfg.methods:
         table.add_column(m, justify="right")
     for s in cfg.scenarios:
-        table.add_row(
-            s, *(_fmt(result.cell(s, m).made_m, result.cell(s, m).marde_percent) for m in cfg.methods)
-        )
+        cells = (result.cell(s, m) for m in cfg.methods)
+        table.add_row(s, *(_fmt(c.made_m, c.marde_percent) for c in cells))
     table.add_row("[bold]mean[/bold]", *(f"[bold]{_fmt(*result.mean(m))}[/bold]" for m in cfg.methods))
     console.print(table)
     for m in cfg.methods:

@@ -32,6 +32,7 @@ keeps only the exactly invertible parts (tests recover them exactly).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -44,9 +45,11 @@ from tadreamer.frames import FloatArray, as_rotation, transform_points
 from tadreamer.sim.scene import Box, Cylinder, Label, Primitive, Scene
 
 __all__ = [
+    "DISTORTION_PRESETS",
     "Distortion",
     "DistortionConfig",
     "decompose_linear",
+    "distortion_preset",
     "fit_linear_map",
     "movable_groups",
 ]
@@ -268,6 +271,40 @@ class Distortion:
             "vanished": list(self.vanished),
             "seed": self.seed,
         }
+
+
+def _linear_only() -> DistortionConfig:
+    return DistortionConfig(
+        focal_drift=0.0, focal_jitter=0.0, depth_gamma=(1.0, 1.0), depth_noise=0.0, depth_field_noise=0.0,
+        pose_translation_noise=0.0, pose_rotation_noise_deg=0.0, hallucination_probability=0.0,
+        vanish_probability=0.0,
+    )  # fmt: skip
+
+
+def _no_error() -> DistortionConfig:
+    return replace(
+        _linear_only(), depth_scale=(1.0, 1.0), planar_anisotropy=0.0, vertical_anisotropy=0.0,
+        focal_error=(1.0, 1.0), rotation_deg=0.0,
+    )  # fmt: skip
+
+
+#: Named distortion settings: the realistic default, its invertible part only (scale, rotation,
+#: focal error: what a perfect linear calibration can remove entirely), and no error at all.
+DISTORTION_PRESETS: dict[str, Callable[[], DistortionConfig]] = {
+    "default": DistortionConfig,
+    "linear": _linear_only,
+    "none": _no_error,
+}
+
+
+def distortion_preset(name: str) -> DistortionConfig:
+    """The :data:`DISTORTION_PRESETS` entry ``name``; unknown names list the valid ones."""
+    try:
+        return DISTORTION_PRESETS[name]()
+    except KeyError:
+        raise ValidationError(
+            f"unknown distortion preset {name!r}; expected one of: {', '.join(DISTORTION_PRESETS)}"
+        ) from None
 
 
 def movable_groups(scene: Scene) -> list[tuple[str, ...]]:
