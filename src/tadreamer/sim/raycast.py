@@ -9,6 +9,7 @@ heightfields are found by marching along the ray and refining the first sign cha
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,12 +88,19 @@ def _yaw_matrix(yaw: float) -> FloatArray:
 def _sphere_candidates(o: FloatArray, d: FloatArray, center: FloatArray, radius: float) -> np.ndarray:
     """Indices of rays whose line passes within ``radius`` of ``center`` ahead of the origin
     (a cheap bound that lets exact tests run on a few rays only)."""
-    oc = center - o
+    r2 = radius * radius
     dd = np.einsum("ij,ij->i", d, d)
+    if len(o) and np.all(o == o[0]):  # one camera's rays share an origin: one matrix-vector product
+        oc = center - o[0]
+        oc2 = float(oc @ oc)
+        if oc2 <= r2:
+            return np.arange(len(o))
+        along = d @ oc
+        return np.nonzero((along > 0) & (along * along >= (oc2 - r2) * dd))[0]
+    oc = center - o
     along = np.einsum("ij,ij->i", oc, d)
-    dist2 = np.einsum("ij,ij->i", oc, oc) - along * along / dd
-    inside = np.einsum("ij,ij->i", oc, oc) <= radius * radius
-    return np.nonzero((dist2 <= radius * radius) & ((along > 0) | inside))[0]
+    oc2 = np.einsum("ij,ij->i", oc, oc)
+    return np.nonzero((oc2 - along * along / dd <= r2) & ((along > 0) | (oc2 <= r2)))[0]
 
 
 def ray_box(
@@ -109,30 +117,41 @@ def ray_box(
     rows = _sphere_candidates(o, d, center, float(np.linalg.norm(half)))
     if len(rows) == 0:
         return t, normal
+    everything = len(rows) == n  # big boxes (walls) see every ray: skip the gathers
     R = _yaw_matrix(yaw)
-    ol = (o[rows] - center) @ R  # world → box axes (p_l = Rᵀ p)
-    dl = d[rows] @ R
+    ol = ((o if everything else o[rows]) - center) @ R  # world → box axes (p_l = Rᵀ p)
+    dl = (d if everything else d[rows]) @ R
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / dl  # ±inf on axis-parallel rays: IEEE arithmetic gives the right slabs
         t1 = (-half - ol) * inv
         t2 = (half - ol) * inv
     tmin_axis = np.fmin(t1, t2)
-    tmax_axis = np.fmax(t1, t2)
     t_near = tmin_axis.max(axis=1)
-    t_far = tmax_axis.min(axis=1)
+    t_far = np.fmax(t1, t2).min(axis=1)
     hit = (t_near <= t_far) & (t_near > T_EPS)
-    t[rows] = np.where(hit, t_near, np.inf)
-    axis = np.argmax(tmin_axis, axis=1)
-    local = np.zeros((len(rows), 3))
-    local[np.arange(len(rows)), axis] = -np.sign(dl[np.arange(len(rows)), axis])
-    normal[rows] = local @ R.T
+    hit_rows = np.nonzero(hit)[0]
+    t[rows[hit_rows]] = t_near[hit_rows]
+    axis = np.argmax(tmin_axis[hit_rows], axis=1)
+    local = np.zeros((len(hit_rows), 3))
+    local[np.arange(len(hit_rows)), axis] = -np.sign(dl[hit_rows, axis])
+    normal[rows[hit_rows]] = local @ R.T
     return t, normal
 
 
 def ray_vertical_cylinder(
     o: FloatArray, d: FloatArray, center_xy: FloatArray, radius: float, z0: float, z1: float
 ) -> tuple[FloatArray, FloatArray]:
-    """Closed vertical cylinder (side and both caps) of ``radius`` between ``z0`` and ``z1``."""
+    """Closed vertical cylinder (side and both caps) of ``radius`` between ``z0`` and ``z1``,
+    solved exactly on the rays that pass its bounding sphere."""
+    n = len(o)
+    centre = np.array([center_xy[0], center_xy[1], 0.5 * (z0 + z1)])
+    rows = _sphere_candidates(o, d, centre, math.hypot(radius, 0.5 * (z1 - z0)))
+    t_all = np.full(n, np.inf)
+    normal_all = np.zeros((n, 3))
+    if len(rows) == 0:
+        return t_all, normal_all
+    if len(rows) < n:
+        o, d = o[rows], d[rows]
     ox, oy = o[:, 0] - center_xy[0], o[:, 1] - center_xy[1]
     dx, dy = d[:, 0], d[:, 1]
     a = dx * dx + dy * dy
@@ -158,7 +177,9 @@ def ray_vertical_cylinder(
         better = t_cap < best
         best = np.where(better, t_cap, best)
         normal[better] = (0.0, 0.0, sign)
-    return best, normal
+    t_all[rows] = best
+    normal_all[rows] = normal
+    return t_all, normal_all
 
 
 @dataclass(frozen=True, eq=False)
