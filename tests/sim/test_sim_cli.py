@@ -76,7 +76,7 @@ def test_bench_calibration_cli_writes_json_and_markdown(tmp_path):
          "--height", "72", "--out-json", str(out_json), "--out-md", str(out_md)],
     )  # fmt: skip
     assert result.exit_code == 0, result.output
-    assert "ours vs raw: mean MADE" in result.output
+    assert "ours vs raw: mean MADE reduced by" in result.output
     data = json.loads(out_json.read_text())
     assert [c["method"] for c in data["cells"]] == ["raw", "ours"] and data["source"] == "sim"
     assert "| red-box-1 |" in out_md.read_text()

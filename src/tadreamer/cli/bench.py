@@ -103,7 +103,9 @@ def calibration_command(
     for m in cfg.methods:
         if m != "ours":
             made, marde = result.reduction(m)
-            console.print(f"ours vs {m}: mean MADE −{made:.1f}%, mean MARDE −{marde:.1f}%")
+            console.print(
+                f"ours vs {m}: mean MADE reduced by {made:.1f}%, mean MARDE by {marde:.1f}% (negative: worse)"
+            )
     console.print(f"{result.machine}; {result.seconds:.0f} s")
     if out_json is not None:
         from tadreamer.io.atomic import write_json_atomic
