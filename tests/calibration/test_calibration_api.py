@@ -143,7 +143,8 @@ def test_a_sensor_looking_elsewhere_is_flagged(aligned_case):
     behind = PointCloud(aligned_case.measured.points * np.array([-1.0, -1.0, 1.0]))  # turned 180°
     cal = calibrate(aligned_case.imagined, behind, aligned_case.image_hfov)
     assert cal.stage1.kappa_source == "unity-fallback"
-    assert any(w.startswith("kappa-fallback") for w in cal.warnings) and len(cal.warnings) >= 2
+    assert any(w.startswith("kappa-fallback") for w in cal.warnings)
+    assert any(w.startswith(("implausible-pose", "low-overlap")) for w in cal.warnings)
 
 
 def test_scale_bounds_are_reported(aligned_case):

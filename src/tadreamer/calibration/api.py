@@ -16,7 +16,7 @@ from tadreamer.calibration.options import CalibrationOptions
 from tadreamer.calibration.problem import CalibrationProblem, MethodOutcome
 from tadreamer.calibration.registry import get_method
 from tadreamer.calibration.result import Calibration, Stage1Result
-from tadreamer.calibration.transform import ScaledTransform
+from tadreamer.calibration.transform import ScaledTransform, rotation_angle
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray, Frame
 from tadreamer.types import PointCloud
@@ -76,6 +76,7 @@ def calibrate(
         rmse, overlap, inlier = _quality(problem, outcome.transform)
     warnings += list(outcome.warnings)
     warnings += _bound_warnings(outcome, options)
+    warnings += _pose_warnings(outcome.transform, prepared.median_range, options)
     if overlap < options.min_overlap:
         warnings.append(
             f"low-overlap: only {100 * overlap:.0f}% of measured points lie within {inlier:.3g} m of the "
@@ -150,6 +151,19 @@ def _size_warnings(n_imagined: int, n_measured: int, minimum: int) -> list[str]:
     if min(n_imagined, n_measured) < MIN_SOLVABLE_POINTS:
         out.append("identity-returned: too few points to estimate anything; the map is the identity")
     return out
+
+
+def _pose_warnings(transform: ScaledTransform, median_range: float, options: CalibrationOptions) -> list[str]:
+    shift = float(np.linalg.norm(transform.translation))
+    turn = math.degrees(rotation_angle(transform.rotation))
+    limit = options.plausible_translation * median_range
+    if shift <= limit and turn <= options.plausible_rotation_deg:
+        return []
+    return [
+        f"implausible-pose: the map moves the imagined cloud by {shift:.2f} m and turns it by {turn:.1f}° "
+        f"(limits {limit:.2f} m, {options.plausible_rotation_deg:g}°); the first frames should share the "
+        "camera, so this alignment is probably wrong"
+    ]
 
 
 def _bound_warnings(outcome: MethodOutcome, options: CalibrationOptions) -> list[str]:

@@ -69,7 +69,10 @@ class CalibrationOptions:
     Quality and warnings: ``inlier_distance`` (m; None = 3 × the measured cloud's median point
     spacing, at least 2 % of its median range) defines ``overlap``. Warnings are raised below
     ``min_points`` points, below ``min_overlap`` overlap, and for a scale axis whose spread is
-    below ``observability_ratio`` of the largest (that axis then keeps its stage-1 value).
+    below ``observability_ratio`` of the largest (that axis then keeps its stage-1 value), and
+    when the map moves the imagined cloud farther than ``plausible_translation`` × the measured
+    cloud's median range or turns it by more than ``plausible_rotation_deg``: the first imagined
+    and measured frames share the camera, so such a map is most likely a wrong alignment.
 
     ``coverage_percentile``: azimuth percentile (each side) for the measured horizontal coverage.
     ``median_resolution_deg``: ray-grid cell size of the ``global-median`` baseline.
@@ -102,6 +105,8 @@ class CalibrationOptions:
     min_points: int = 100
     min_overlap: float = 0.3
     observability_ratio: float = 0.05
+    plausible_translation: float = 0.3
+    plausible_rotation_deg: float = 20.0
     seed: int = 0
     criteria: ConvergenceCriteria = field(default_factory=ConvergenceCriteria)
 
@@ -154,6 +159,11 @@ class CalibrationOptions:
             raise ValidationError(f"inlier_distance must be > 0 m or None, but got {self.inlier_distance!r}")
         if not 0 <= self.min_overlap <= 1:
             raise ValidationError(f"min_overlap must be in [0, 1], but got {self.min_overlap!r}")
+        if not (self.plausible_translation > 0 and 0 < self.plausible_rotation_deg <= 180):
+            raise ValidationError(
+                "plausible_translation must be > 0 and plausible_rotation_deg in (0, 180], but got "
+                f"{self.plausible_translation!r} and {self.plausible_rotation_deg!r}"
+            )
         if not 0 <= self.observability_ratio < 1:
             raise ValidationError(
                 f"observability_ratio must be in [0, 1), but got {self.observability_ratio!r}"

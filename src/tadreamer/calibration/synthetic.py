@@ -4,7 +4,9 @@ A scene of planes and boxes (ground, side walls, a far wall, boxes standing on t
 sampled as points twice: once for the imagined cloud, once for the measured one. The measured
 sensor sits at the ``start`` origin with a camera-shaped field of view and a limited range and
 sees only front surfaces (z-buffer along rays); the imagined cloud covers a wider wedge out to
-the far wall, without occlusion (the imagined camera moves through the scene). Both get
+the far wall, without occlusion (the imagined camera moves through the scene), thinned where the
+sensor could never see so that the drawn overlap (the share of the imagined cloud the sensor
+sees) is reachable; the sensor range is then set to hit it. Both get
 multiplicative depth noise and uniform outliers. The imagined cloud is then distorted by the
 inverse of a known calibration ``q = R·diag(s)·p + t``, and the first imagined image's hfov is
 set so that κ = s_y/s_x holds exactly (tan(Θ/2) = κ · tan(hfov_img/2)).
@@ -77,9 +79,14 @@ def make_case(
         nearest, rng_ = zbuffer_grid.lookup(zbuffer, points)
         return _in_frustum(points, theta, vfov) & (rng_ <= reach) & (rng_ <= nearest * 1.03 + 0.05)
 
-    clean = sample_rectangles(rects, 2 * n_imagined, rng)
+    clean = sample_rectangles(rects, 3 * n_imagined, rng)
     clean = clean[_in_imagined_wedge(clean, theta)]
     target = rng.uniform(*overlap_range)
+    # thin out what the sensor could never see (out of view, occluded) so the target is reachable
+    hidden = ~seen(clean, math.inf)
+    n_seen, n_hidden = int((~hidden).sum()), int(hidden.sum())
+    keep_hidden = min(1.0, n_seen * (1.0 / min(target + 0.05, 1.0) - 1.0) / max(n_hidden, 1))
+    clean = clean[~hidden | (rng.random(len(clean)) < keep_hidden)]
     reach = _reach_for_overlap(clean, seen, target)
     overlap = float(np.mean(seen(clean, reach)))
 
