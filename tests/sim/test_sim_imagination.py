@@ -122,3 +122,11 @@ def test_fusion_and_waypoints_from_a_known_reconstruction():
     assert wps.modes == (Mode.GROUND, Mode.AIR) and wps.yaws[1] == pytest.approx(0.0)
     with pytest.raises(ValidationError, match="stride must be >= 1"):
         fuse_reconstruction(rec, stride=0)
+
+
+def test_moving_object_is_a_real_one_even_with_a_hallucination(small_imagination):
+    scenario = get_scenario("red-box-2")
+    cfg = DistortionConfig(hallucination_probability=1.0, vanish_probability=0.0)
+    im = imagine(scenario, seed=2, distortion=cfg, failures=["moving-object"], config=small_imagination)
+    assert im.distortion.hallucinated
+    assert all(name in scenario.scene.names for name in im.failures[0].objects)

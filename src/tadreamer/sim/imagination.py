@@ -405,10 +405,12 @@ def _plan_failures(
 
 
 def _object_in_view(scene: Scene, scenario: Scenario) -> tuple[str, ...]:
-    """The movable object (or else the target) nearest ahead of the start pose."""
+    """The real movable object (or else the target) nearest ahead of the start pose."""
     T_start_world = invert_transform(scenario.T_world_start)
     best, best_d = None, math.inf
-    candidates = [*movable_groups(scene), (scenario.target,)]
+    # real objects only (not a hallucinated one), and only those the imagined world still has
+    real = [g for g in movable_groups(scenario.scene) if all(n in scene.names for n in g)]
+    candidates = [*real, (scenario.target,)]
     for names in candidates:
         p = scene.primitive(names[0])
         centre = np.asarray(getattr(p, "center", (*getattr(p, "center_xy", (0.0, 0.0)), 0.0)), dtype=float)
