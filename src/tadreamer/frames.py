@@ -121,7 +121,10 @@ def invert_transform(T: ArrayLike) -> FloatArray:
 
 
 def transform_points(T: ArrayLike, points: ArrayLike) -> FloatArray:
-    """Apply a 4×4 transform to (N, 3) points: ``p' = R p + t``."""
+    """Apply a 4×4 transform to points: ``p' = R p + t``.
+
+    The output has the input's shape: (N, 3) in, (N, 3) out; a single (3,) point gives (3,).
+    """
     T = np.asarray(T, dtype=np.float64)
     pts = np.asarray(points, dtype=np.float64)
     return pts @ T[:3, :3].T + T[:3, 3]

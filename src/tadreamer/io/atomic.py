@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -38,6 +39,60 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+def prepare_output_dir(
+    out: str | Path, *, force: bool, inputs: Iterable[tuple[str, str | Path]] = ()
+) -> Path:
+    """Check that folder ``out`` may be (re)written: never over an input, and not over files unless ``force``.
+
+    ``inputs`` are ``(what, path)`` pairs such as ``("bag", bag_path)``; ``out`` may neither be one of
+    them nor contain one.
+    """
+    target = Path(out)
+    out_r = target.resolve()
+    for what, path in inputs:
+        p = Path(path).resolve()
+        if out_r == p or out_r in p.parents:
+            raise InputFileError(target, f"the output folder would contain or replace the input {what}")
+    if target.exists():
+        if not target.is_dir():
+            raise InputFileError(target, "exists and is not a folder")
+        if any(target.iterdir()) and not force:
+            raise InputFileError(target, "exists and is not empty; pass --force to replace it")
+    return target
+
+
+@contextlib.contextmanager
+def staged_directory(out: str | Path) -> Iterator[Path]:
+    """A temp folder beside ``out``; on success it replaces ``out``, on failure it is removed.
+
+    Readers never see a half-written output folder, and a failed run leaves the previous one intact.
+    Check the target first with :func:`prepare_output_dir`.
+    """
+    target = Path(out)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it private; the result should be an ordinary folder
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old: Path | None = None
+    if target.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        os.replace(target, old / target.name)
+    try:
+        os.replace(tmp, target)
+    except BaseException:
+        if old is not None:  # put the previous folder back
+            os.replace(old / target.name, target)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def _umask() -> int:

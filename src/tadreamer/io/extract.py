@@ -21,12 +21,7 @@ so a failure never leaves a half-written ``out``; a non-empty ``out`` is replace
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import shutil
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from tadreamer.errors import InputFileError, ValidationError
-from tadreamer.io.atomic import write_json_atomic
+from tadreamer.io.atomic import prepare_output_dir, staged_directory, write_json_atomic
 from tadreamer.io.clouds import write_cloud
 from tadreamer.io.ros_messages import (
     DATATYPES,
@@ -169,14 +164,14 @@ def extract(bag_path: str | Path, out: str | Path, options: ExtractOptions | Non
     opts = options or ExtractOptions()
     out_dir = Path(out)
     with Bag(bag_path) as bag:
-        _check_output(out_dir, bag, opts.force)
+        prepare_output_dir(out_dir, force=opts.force, inputs=[("bag", bag.path), ("bag", bag.source)])
         notes: list[str] = []
         image_topic = _pick_topic(bag, opts.image_topic, DEFAULT_IMAGE_TOPICS, IMAGE_TYPES, "image")
         cloud_topic = _pick_topic(bag, opts.cloud_topic, (DEFAULT_CLOUD_TOPIC,), CLOUD_TYPES, "cloud")
         info_topic = _optional_camera_info(bag, opts.camera_info_topic, image_topic.name, notes)
         odom_topic = _optional_odometry(bag, opts.odom_topic, notes)
         window = _window(bag, opts)
-        with _staging(out_dir) as tmp:
+        with staged_directory(out_dir) as tmp:
             # 1. Frames: decode and write each image of the window as it streams past.
             frames = _write_frames(bag, image_topic, window, tmp)
             origin = frames.records[0]["stamp_ns"]
@@ -582,48 +577,3 @@ def _write_odometry(
     }
     write_json_atomic(tmp / "odometry.json", payload)
     return len(track)
-
-
-# --------------------------------------------------------------------------- output folder
-
-
-def _check_output(out: Path, bag: Bag, force: bool) -> None:
-    """Refuse outputs that would destroy the bag or, without ``force``, someone's files."""
-    out_r = out.resolve()
-    for bag_path in {bag.path.resolve(), bag.source.resolve()}:
-        if out_r == bag_path or out_r in bag_path.parents:
-            raise InputFileError(out, "the output folder would contain or replace the input bag")
-    if out.exists():
-        if not out.is_dir():
-            raise InputFileError(out, "exists and is not a folder")
-        if any(out.iterdir()) and not force:
-            raise InputFileError(out, "exists and is not empty; pass --force to replace it")
-
-
-@contextlib.contextmanager
-def _staging(out: Path) -> Iterator[Path]:
-    """A temp folder beside ``out``; on success it replaces ``out``, on failure it is removed."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the result should be an ordinary folder
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old: Path | None = None
-    if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-        os.replace(out, old / out.name)
-    try:
-        os.replace(tmp, out)
-    except BaseException:
-        if old is not None:  # put the previous folder back
-            os.replace(old / out.name, out)
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    finally:
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)

@@ -25,21 +25,22 @@ failure never leaves a half-written folder.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import shutil
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tadreamer.errors import InputFileError, ValidationError
+from tadreamer.errors import ValidationError
 from tadreamer.frames import invert_transform, quaternion_from_rotation
-from tadreamer.io.atomic import atomic_path, write_json_atomic, write_text_atomic
+from tadreamer.io.atomic import (
+    atomic_path,
+    prepare_output_dir,
+    staged_directory,
+    write_json_atomic,
+    write_text_atomic,
+)
 from tadreamer.io.clouds import write_cloud
 from tadreamer.io.waypoints import waypoints_to_dict, write_waypoints
 from tadreamer.sim.camera import CameraConfig, body_pose, camera_pose
@@ -52,7 +53,6 @@ from tadreamer.sim.tof import ToFConfig, ToFMeasurement, measure
 __all__ = [
     "ObservationConfig",
     "ObservationSummary",
-    "staged_directory",
     "write_imagination",
     "write_observation",
 ]
@@ -87,36 +87,6 @@ class ObservationSummary:
     tof_valid_pixels: int
 
 
-@contextlib.contextmanager
-def staged_directory(out: Path, force: bool) -> Iterator[Path]:
-    """A temp folder beside ``out`` that replaces it on success and vanishes on failure.
-
-    Refuses a non-empty existing ``out`` unless ``force``; never leaves a half-written folder.
-    """
-    if out.exists():
-        if not out.is_dir():
-            raise InputFileError(out, "exists and is not a folder")
-        if any(out.iterdir()) and not force:
-            raise InputFileError(out, "exists and is not empty; pass --force to replace it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    tmp.chmod(0o777 & ~umask)
-    try:
-        yield tmp
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
 def _pose_dict(T: np.ndarray) -> dict[str, Any]:
     return {"position": T[:3, 3].tolist(), "orientation_xyzw": quaternion_from_rotation(T[:3, :3]).tolist()}
 
@@ -143,7 +113,8 @@ def write_observation(
     period = max(float(times[-1]), 1e-9)
     sway = np.radians(cfg.sway_deg) * np.sin(2.0 * np.pi * times / period)
     bodies = np.stack([body_pose(start_pos, start_yaw + a) for a in sway])
-    with staged_directory(out_dir, force) as tmp:
+    prepare_output_dir(out_dir, force=force)
+    with staged_directory(out_dir) as tmp:
         # 1. RGB clip.
         (tmp / "frames").mkdir()
         records = []
