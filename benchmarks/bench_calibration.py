@@ -75,25 +75,46 @@ def accuracy(cases: int, size: int, methods: list[str]) -> dict[str, dict[str, f
     return summary
 
 
-def speed(repeats: int) -> dict[str, float | str]:
-    """Wall time of ``ours`` vs Open3D point-to-point ICP with scaling (30 iterations), same clouds."""
-    case = make_case(4, n_imagined=200_000, n_measured=100_000)
-    ours = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        cal = calibrate(case.imagined, case.measured, case.image_hfov)
-        ours.append(time.perf_counter() - start)
-    result: dict[str, float | str] = {
-        "imagined_points": len(case.imagined),
-        "measured_points": len(case.measured),
-        "ours_s": float(np.median(ours)),
-        "ours_scale_err_max_percent": float(np.max(np.abs(cal.scale / case.truth.scale - 1)) * 100),
-    }
+def speed(repeats: int, seeds: tuple[int, ...] = (4, 5, 6)) -> dict[str, object]:
+    """Wall time of ``ours`` vs Open3D point-to-point ICP with scaling (30 iterations), same clouds.
+
+    Open3D's time depends on how many points lie within its correspondence distance, so the
+    comparison runs on several cases; each case's ratio is taken in the same run.
+    """
     try:
         import open3d as o3d
     except ImportError:
+        o3d = None
+    per_case = []
+    for seed in seeds:
+        case = make_case(seed, n_imagined=200_000, n_measured=100_000)
+        ours = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            cal = calibrate(case.imagined, case.measured, case.image_hfov)
+            ours.append(time.perf_counter() - start)
+        row: dict[str, object] = {
+            "seed": seed,
+            "imagined_points": len(case.imagined),
+            "measured_points": len(case.measured),
+            "ours_s": float(np.median(ours)),
+            "ours_scale_err_max_percent": float(np.max(np.abs(cal.scale / case.truth.scale - 1)) * 100),
+        }
+        if o3d is not None:
+            row.update(_open3d_time(o3d, case, repeats))
+            row["ratio_ours_to_open3d"] = row["ours_s"] / row["open3d_s"]
+        per_case.append(row)
+    result: dict[str, object] = {"cases": per_case}
+    if o3d is None:
         result["open3d"] = "skipped: open3d is not installed (pip install 'tadreamer[bench]')"
-        return result
+    else:
+        result["open3d_version"] = o3d.__version__
+        result["open3d_max_correspondence_distance_m"] = 1.0
+        result["ratio_median"] = float(np.median([r["ratio_ours_to_open3d"] for r in per_case]))
+    return result
+
+
+def _open3d_time(o3d, case, repeats: int) -> dict[str, float]:
     reg = o3d.pipelines.registration
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(case.imagined.points)))
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(case.measured.points)))
@@ -110,16 +131,7 @@ def speed(repeats: int) -> dict[str, float | str]:
         )
         times.append(time.perf_counter() - start)
     T = np.asarray(fit.transformation)
-    result.update(
-        {
-            "open3d_version": o3d.__version__,
-            "open3d_s": float(np.median(times)),
-            "open3d_max_correspondence_distance_m": 1.0,
-            "open3d_scale": float(np.cbrt(np.linalg.det(T[:3, :3]))),
-            "ratio_ours_to_open3d": float(np.median(ours) / np.median(times)),
-        }
-    )
-    return result
+    return {"open3d_s": float(np.median(times)), "open3d_scale": float(np.cbrt(np.linalg.det(T[:3, :3])))}
 
 
 def memory_child() -> dict[str, float]:
@@ -183,7 +195,7 @@ def main() -> None:
     parser.add_argument("--cases", type=int, default=50)
     parser.add_argument("--size", type=int, default=20000, help="imagined points per accuracy case")
     parser.add_argument("--methods", default=",".join(list_methods()))
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--skip-accuracy", action="store_true")
     parser.add_argument("--skip-speed", action="store_true")
     parser.add_argument("--skip-memory", action="store_true")

@@ -215,3 +215,16 @@ def test_dict_round_trip(aligned_case):
     assert back.to_dict() == data
     with pytest.raises(ValidationError, match="lacks the key 'scale'"):
         Calibration.from_dict({k: v for k, v in data.items() if k != "scale"})
+
+
+def test_a_far_moved_or_turned_map_is_flagged():
+    from tadreamer.calibration.api import _pose_warnings
+    from tadreamer.frames import rotation_from_yaw
+
+    options = CalibrationOptions()
+    near = ScaledTransform(np.ones(3), rotation_from_yaw(math.radians(5)), [0.3, 0.0, 0.0])
+    assert _pose_warnings(near, 4.0, options) == []
+    moved = ScaledTransform(np.ones(3), np.eye(3), [3.0, 0.0, 0.0])
+    assert _pose_warnings(moved, 4.0, options)[0].startswith("implausible-pose: the map moves")
+    turned = ScaledTransform(np.ones(3), rotation_from_yaw(math.radians(30)), np.zeros(3))
+    assert "30.0°" in _pose_warnings(turned, 4.0, options)[0]

@@ -18,7 +18,7 @@ from tadreamer.errors import ValidationError
 
 def test_convergence_criteria_defaults():
     c = ConvergenceCriteria()
-    assert (c.max_iterations, c.relative_objective, c.parameter_change) == (60, 1e-6, 1e-5)
+    assert (c.max_iterations, c.relative_objective, c.parameter_change) == (60, 1e-5, 1e-5)
     assert "max_iterations=60" in repr(c)
 
 
@@ -29,7 +29,7 @@ def test_option_defaults_are_pinned():
     assert (o.icp_points, o.tree_points, o.icp_rounds, o.anderson_depth) == (3000, 12000, 2, 5)
     assert (o.trim_forward, o.trim_backward) == (0.6, 0.8)
     assert (o.range_margin, o.range_margin_m, o.window_dilation, o.ray_resolution_deg) == (0.0, 0.0, 2, 1.0)
-    assert (o.hypothesis_grid, o.hypothesis_range) == (5, 1.5)
+    assert (o.hypothesis_grid, o.hypothesis_range, o.hypothesis_iterations) == (5, 1.5, 6)
     assert o.criteria == ConvergenceCriteria() and o.seed == 0
     assert o.to_dict()["criteria"]["max_iterations"] == 60
 

@@ -28,7 +28,7 @@ class ConvergenceCriteria:
     """
 
     max_iterations: int = 60
-    relative_objective: float = 1e-6
+    relative_objective: float = 1e-5
     parameter_change: float = 1e-5
 
     def __post_init__(self) -> None:
@@ -91,7 +91,7 @@ class CalibrationOptions:
     hypothesis_grid: int = 5
     hypothesis_range: float = 1.5
     hypothesis_points: int = 500
-    hypothesis_iterations: int = 10
+    hypothesis_iterations: int = 6
     anderson_depth: int = 5
     trim_forward: float = 0.6
     trim_backward: float = 0.8

@@ -64,6 +64,7 @@ def run_stage2(
             problem.rng,
             problem.backward_targets,
             stage="stage2-warmup",
+            rounds=1,
             callback=callback,
         )
         start_map, warm_iterations = warm.transform, warm.iterations
