@@ -71,7 +71,9 @@ def calibrate(
                 ScaledTransform.identity(), Stage1Result.unused(), np.ones(3), 0, False, (), 0.0, 0.0
             )
             return _result(strategy.name, outcome, math.nan, 0.0, math.nan, warnings, started)
-        problem = CalibrationProblem(imagined_points, prepared, image_hfov, camera_hfov, options)
+        problem = CalibrationProblem(
+            _fit_points(imagined_points, options), prepared, image_hfov, camera_hfov, options
+        )
         outcome = strategy.solve(problem, callback)
         rmse, overlap, inlier = _quality(problem, outcome.transform)
     warnings += list(outcome.warnings)
@@ -126,6 +128,14 @@ def _quality(problem: CalibrationProblem, transform: ScaledTransform) -> tuple[f
     inlier = problem.measured.inlier_distance(problem.options)
     rmse = pairs.rmse if len(pairs.weights) else math.nan
     return rmse, pairs.overlap(inlier), inlier
+
+
+def _fit_points(points: FloatArray, options: CalibrationOptions) -> FloatArray:
+    """The imagined points that take part in the fit: at most ``max_imagined_points``, seeded."""
+    if len(points) <= options.max_imagined_points:
+        return points
+    rng = np.random.default_rng(options.seed + 2)
+    return points[np.sort(rng.choice(len(points), options.max_imagined_points, replace=False))]
 
 
 def _start_points(cloud: PointCloud | ArrayLike, what: str) -> FloatArray:

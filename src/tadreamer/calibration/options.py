@@ -76,6 +76,8 @@ class CalibrationOptions:
 
     ``coverage_percentile``: azimuth percentile (each side) for the measured horizontal coverage.
     ``median_resolution_deg``: ray-grid cell size of the ``global-median`` baseline.
+    ``max_imagined_points``: at most this many imagined points (a seeded subsample) take part in
+    the fit; the map then applies to all of them. It bounds time and memory for large clouds.
     ``seed``: every subsample is drawn from this seed, so results are deterministic.
     """
 
@@ -107,6 +109,7 @@ class CalibrationOptions:
     observability_ratio: float = 0.05
     plausible_translation: float = 0.3
     plausible_rotation_deg: float = 20.0
+    max_imagined_points: int = 60000
     seed: int = 0
     criteria: ConvergenceCriteria = field(default_factory=ConvergenceCriteria)
 
@@ -132,6 +135,7 @@ class CalibrationOptions:
             "anderson_depth": 0,
             "window_dilation": 0,
             "min_points": 1,
+            "max_imagined_points": 100,
         }
         for name, minimum in ints.items():
             value = getattr(self, name)
