@@ -30,6 +30,7 @@ def test_option_defaults_are_pinned():
     assert (o.trim_forward, o.trim_backward) == (0.6, 0.8)
     assert (o.range_margin, o.range_margin_m, o.window_dilation, o.ray_resolution_deg) == (0.0, 0.0, 2, 1.0)
     assert (o.hypothesis_grid, o.hypothesis_range, o.hypothesis_iterations) == (5, 1.5, 6)
+    assert (o.observability_ratio, o.stage1_observability_ratio) == (0.15, 0.05)
     assert o.max_imagined_points == 60000 and o.criteria == ConvergenceCriteria() and o.seed == 0
     assert o.to_dict()["criteria"]["max_iterations"] == 60
 

@@ -69,7 +69,9 @@ class CalibrationOptions:
     Quality and warnings: ``inlier_distance`` (m; None = 3 × the measured cloud's median point
     spacing, at least 2 % of its median range) defines ``overlap``. Warnings are raised below
     ``min_points`` points, below ``min_overlap`` overlap, and for a scale axis whose spread is
-    below ``observability_ratio`` of the largest (that axis then keeps its stage-1 value), and
+    below ``observability_ratio`` of the largest about the centroid (stage 2, which also fits a
+    translation: that axis then keeps its stage-1 value) or below ``stage1_observability_ratio``
+    about the origin (stage 1's scale-only fit is better conditioned), and
     when the map moves the imagined cloud farther than ``plausible_translation`` × the measured
     cloud's median range or turns it by more than ``plausible_rotation_deg``: the first imagined
     and measured frames share the camera, so such a map is most likely a wrong alignment.
@@ -106,7 +108,8 @@ class CalibrationOptions:
     inlier_distance: float | None = None
     min_points: int = 100
     min_overlap: float = 0.3
-    observability_ratio: float = 0.05
+    observability_ratio: float = 0.15
+    stage1_observability_ratio: float = 0.05
     plausible_translation: float = 0.3
     plausible_rotation_deg: float = 20.0
     max_imagined_points: int = 60000
@@ -168,10 +171,9 @@ class CalibrationOptions:
                 "plausible_translation must be > 0 and plausible_rotation_deg in (0, 180], but got "
                 f"{self.plausible_translation!r} and {self.plausible_rotation_deg!r}"
             )
-        if not 0 <= self.observability_ratio < 1:
-            raise ValidationError(
-                f"observability_ratio must be in [0, 1), but got {self.observability_ratio!r}"
-            )
+        for name in ("observability_ratio", "stage1_observability_ratio"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValidationError(f"{name} must be in [0, 1), but got {getattr(self, name)!r}")
         if not isinstance(self.criteria, ConvergenceCriteria):
             raise ValidationError(
                 f"criteria must be a ConvergenceCriteria, but got {type(self.criteria).__name__}"

@@ -58,7 +58,7 @@ def run_stage1(problem: CalibrationProblem, callback: IterationCallback | None =
     initial = ScaledTransform.from_scale(found.scale)
     visible = problem.measured.window.visible(initial.apply(problem.imagined))
     _, spread_warnings = axis_spread_warning(
-        initial.apply(problem.imagined[visible]), options.observability_ratio, about_origin=True
+        initial.apply(problem.imagined[visible]), options.stage1_observability_ratio, about_origin=True
     )
     warnings.extend(w.replace("poorly determined", "poorly determined in stage 1") for w in spread_warnings)
     # 3. scale-only trimmed ICP with s_y = κ·s_x
