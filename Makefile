@@ -7,7 +7,7 @@ STAMP := $(VENV)/.tadreamer-installed
 .PHONY: test demo lint bench install clean
 
 # Re-install when the project's metadata changes; otherwise reuse the environment (idempotent).
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[test,px4]"
