@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from tadreamer.planning.esdf import truncated_squared_edt
+from tadreamer.planning.esdf import build_distance_field, truncated_edt_blocks, truncated_squared_edt
 from tadreamer.planning.grid import Grid, bilinear, trilinear
 
 
@@ -15,6 +15,36 @@ def test_truncated_edt_is_exact_within_truncation(rng):
     near = ref <= K * K
     assert np.allclose(ours[near], ref[near])
     assert np.all(ours[~near] > K * K)
+
+
+def test_tiled_edt_blocks_match_the_whole_array_transform(rng):
+    mask = rng.random((45, 38, 20)) > 0.997
+    mask[3:9, 30:33, :] = True  # a wall across tile borders
+    K = 4
+    ref = ndimage.distance_transform_edt(~mask) ** 2
+    out = np.full(mask.shape, np.inf)
+    for region, values in truncated_edt_blocks(mask, K, tile=7):
+        assert np.all(np.isinf(out[region]))  # blocks are disjoint
+        out[region] = values
+    near = ref <= K * K
+    assert np.allclose(out[near], ref[near]) and np.all(out[~near] > K * K)
+    # inside distances, asked for at the True voxels only
+    inside = np.full(mask.shape, np.inf)
+    for region, values in truncated_edt_blocks(~mask, 3, need=mask, tile=7):
+        inside[region] = values
+    ref_in = ndimage.distance_transform_edt(mask) ** 2
+    assert np.allclose(inside[mask], np.minimum(ref_in[mask], 48))
+
+
+def test_signed_distance_field_matches_scipy(rng):
+    occ = rng.random((40, 33, 18)) > 0.99
+    occ[10:16, 5:25, 2:12] = True
+    grid = Grid((0.0, 0.0, 0.0), 0.1, occ.shape)
+    field = build_distance_field(grid, occ, 0.5)
+    d_out = (ndimage.distance_transform_edt(~occ) - 0.5) * 0.1
+    d_in = (0.5 - ndimage.distance_transform_edt(occ)) * 0.1
+    ref = np.minimum(np.where(occ, np.maximum(d_in, -0.35), d_out), 0.5)
+    assert np.allclose(field.sdf, ref, atol=1e-6)
 
 
 def test_interpolation_is_exact_for_linear_fields():

@@ -17,6 +17,7 @@ limits. Overhangs above the band do not block rolling.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,7 @@ __all__ = [
     "build_band_field",
     "build_distance_field",
     "obstacle_occupancy",
+    "truncated_edt_blocks",
     "truncated_squared_edt",
 ]
 
@@ -73,16 +75,8 @@ def _shift(ndim: int, axis: int, start: int | None, stop: int | None) -> tuple[s
     return tuple(sl)
 
 
-def truncated_squared_edt(mask: NDArray[np.bool_], K: int) -> NDArray[np.uint16]:
-    """Squared distance (voxels²) from each voxel centre to the nearest True voxel, exact up to K.
-
-    Voxels farther than K voxels get a value > K² (clamped to 3(K+1)²). Outside the array counts
-    as not-True. The last axis is a boolean sweep (distance along one line); each further axis is
-    the lower envelope ``g(i) = min_{|k|<=K} f(i+k) + k²`` as 2K shifted in-place minima, so the
-    cost is O(voxels · K · ndim) in uint16, independent of how many voxels are True.
-    """
-    if K < 1 or 3 * (K + 1) ** 2 + K * K >= 2**16:
-        raise ValueError(f"truncation K must be in [1, 140] voxels, but got {K}")
+def _dense_squared_edt(mask: NDArray[np.bool_], K: int) -> NDArray[np.uint16]:
+    """:func:`truncated_squared_edt` on one dense array (cropped to the True voxels' box ± K)."""
     big = np.uint16(3 * (K + 1) ** 2)
     out = np.full(mask.shape, big, dtype=np.uint16)
     if not mask.any():
@@ -115,6 +109,87 @@ def truncated_squared_edt(mask: NDArray[np.bool_], K: int) -> NDArray[np.uint16]
         np.minimum(g, big, out=g)
         f = g
     out[box] = f
+    return out
+
+
+def _column_extent(vox: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
+    """Per (x, y) column of a 3-D mask: any True, lowest and highest True z index."""
+    nz = vox.shape[2]
+    has = vox.any(axis=2)
+    lo = np.where(has, np.argmax(vox, axis=2), nz)
+    hi = np.where(has, nz - 1 - np.argmax(vox[:, :, ::-1], axis=2), -1)
+    return has, lo, hi
+
+
+#: Edge (voxels) of the x-y tiles the 3-D truncated EDT is computed in.
+EDT_TILE = 64
+
+Block = tuple[tuple[slice, slice, slice], NDArray[np.uint16]]
+
+
+def truncated_edt_blocks(
+    mask: NDArray[np.bool_],
+    K: int,
+    need: NDArray[np.bool_] | None = None,
+    tile: int = EDT_TILE,
+    extent: tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]] | None = None,
+) -> Iterator[Block]:
+    """The 3-D truncated squared EDT of ``mask`` as disjoint blocks ``(region, values)``.
+
+    Outside every region the value is "farther than K". Only regions that can hold a value
+    <= K² are computed: per x-y tile, the box of voxels within K of a True voxel (or, with
+    ``need``, the box of the ``need`` voxels, where exact values are wanted). Each is solved
+    densely on the box grown by K, which holds every True voxel within K of it, so the values
+    are exactly those of the whole-array transform. The work follows the obstacles, not the map.
+    ``extent`` is ``_column_extent`` of ``mask`` (or of ``need``) when the caller has it.
+    """
+    if K < 1 or 3 * (K + 1) ** 2 + K * K >= 2**16:
+        raise ValueError(f"truncation K must be in [1, 140] voxels, but got {K}")
+    shape = mask.shape
+    has, zlo, zhi = extent if extent is not None else _column_extent(mask if need is None else need)
+    reach = K if need is None else 0
+    nx, ny, nz = shape
+    for x0 in range(0, nx, tile):
+        for y0 in range(0, ny, tile):
+            x1, y1 = min(x0 + tile, nx), min(y0 + tile, ny)
+            hx = slice(max(x0 - reach, 0), min(x1 + reach, nx))
+            hy = slice(max(y0 - reach, 0), min(y1 + reach, ny))
+            a = has[hx, hy]
+            if not a.any():
+                continue
+            xs = np.flatnonzero(a.any(axis=1)) + hx.start
+            ys = np.flatnonzero(a.any(axis=0)) + hy.start
+            z0 = int(zlo[hx, hy][a].min()) - reach
+            z1 = int(zhi[hx, hy][a].max()) + reach + 1
+            roi = (
+                slice(max(int(xs[0]) - reach, x0), min(int(xs[-1]) + reach + 1, x1)),
+                slice(max(int(ys[0]) - reach, y0), min(int(ys[-1]) + reach + 1, y1)),
+                slice(max(z0, 0), min(z1, nz)),
+            )
+            sub = tuple(
+                slice(max(r.start - K, 0), min(r.stop + K, n)) for r, n in zip(roi, shape, strict=True)
+            )
+            values = _dense_squared_edt(mask[sub], K)
+            inner = tuple(slice(r.start - s.start, r.stop - s.start) for r, s in zip(roi, sub, strict=True))
+            yield roi, values[inner]
+
+
+def truncated_squared_edt(mask: NDArray[np.bool_], K: int) -> NDArray[np.uint16]:
+    """Squared distance (voxels²) from each voxel centre to the nearest True voxel, exact up to K.
+
+    Voxels farther than K voxels get a value > K² (clamped to 3(K+1)²). Outside the array counts
+    as not-True. The last axis is a boolean sweep (distance along one line); each further axis is
+    the lower envelope ``g(i) = min_{|k|<=K} f(i+k) + k²`` as 2K shifted in-place minima, so the
+    cost is O(voxels · K · ndim) in uint16 over the voxels near True ones (3-D masks are solved
+    per tile, see :func:`truncated_edt_blocks`).
+    """
+    if K < 1 or 3 * (K + 1) ** 2 + K * K >= 2**16:
+        raise ValueError(f"truncation K must be in [1, 140] voxels, but got {K}")
+    if mask.ndim != 3:
+        return _dense_squared_edt(mask, K)
+    out = np.full(mask.shape, np.uint16(3 * (K + 1) ** 2), dtype=np.uint16)
+    for region, values in truncated_edt_blocks(mask, K):
+        out[region] = values
     return out
 
 
@@ -156,17 +231,31 @@ def obstacle_occupancy(
 
 
 def build_distance_field(grid: Grid, occupied: NDArray[np.bool_], max_distance: float) -> DistanceField:
-    """Truncated signed distance field (m) from a 3-D occupancy grid."""
+    """Truncated signed distance field (m, float32) from a 3-D occupancy grid.
+
+    Free voxels: centre distance to the nearest occupied voxel minus half a voxel; occupied
+    voxels: half a voxel minus the distance to the nearest free one (exact to −3.5 voxels, lower
+    deeper inside).
+    Only the blocks near obstacles are computed (:func:`truncated_edt_blocks`); everything
+    else is ``max_distance``.
+    """
     res = grid.resolution
     K = max(1, int(np.ceil(max_distance / res)))
-    sdf = np.sqrt(truncated_squared_edt(occupied, K), dtype=np.float32)
-    sdf -= np.float32(0.5)
+    sdf = np.full(grid.shape, np.float32(max_distance), dtype=np.float32)
     if occupied.any():
-        d_in = np.sqrt(truncated_squared_edt(~occupied, min(K, 3)), dtype=np.float32)
-        sdf[occupied] = np.float32(0.5) - d_in[occupied]
-    sdf *= np.float32(res)
-    np.minimum(sdf, np.float32(max_distance), out=sdf)
-    return DistanceField(grid, sdf.astype(np.float32, copy=False), float(max_distance))
+        # squared voxel distance -> metres, as one table lookup per voxel
+        out_lut = np.minimum((np.sqrt(np.arange(3 * (K + 1) ** 2 + 1)) - 0.5) * res, max_distance)
+        extent = _column_extent(occupied)
+        for region, sq in truncated_edt_blocks(occupied, K, extent=extent):
+            sdf[region] = out_lut.astype(np.float32)[sq]
+        K_in = min(K, 3)
+        in_lut = ((0.5 - np.sqrt(np.arange(3 * (K_in + 1) ** 2 + 1))) * res).astype(np.float32)
+        for region, sq in truncated_edt_blocks(~occupied, K_in, need=occupied, extent=extent):
+            inside = occupied[region]
+            block = sdf[region]
+            block[inside] = in_lut[sq[inside]]
+            sdf[region] = block
+    return DistanceField(grid, sdf, float(max_distance))
 
 
 def build_band_field(
@@ -179,24 +268,19 @@ def build_band_field(
     """
     grid = terrain.grid
     lethal = ~terrain.traversable_terrain
-    if occupied.any():
-        csum = np.concatenate(
-            [np.zeros((*occupied.shape[:2], 1), np.int32), np.cumsum(occupied, axis=2, dtype=np.int32)],
-            axis=2,
-        )
+    cols = np.flatnonzero(occupied.any(axis=2))  # only columns holding obstacles can block the band
+    if len(cols):
         nz = occupied.shape[2]
         z0 = grid3.origin[2]
-        lo = np.clip(
-            np.floor((terrain.height + robot.ground.max_step - z0) / grid3.resolution).astype(np.int64), 0, nz
-        )
-        top = terrain.height + robot.ride_height + 0.5 * robot.body_height
+        h = terrain.height.reshape(-1)[cols]
+        lo = np.clip(np.floor((h + robot.ground.max_step - z0) / grid3.resolution).astype(np.int64), 0, nz)
+        top = h + robot.ride_height + 0.5 * robot.body_height
         hi = np.clip(np.floor((top - z0) / grid3.resolution).astype(np.int64) + 1, 0, nz)
-        hi = np.maximum(hi, lo)
-        count = (
-            np.take_along_axis(csum, hi[..., None], 2)[..., 0]
-            - np.take_along_axis(csum, lo[..., None], 2)[..., 0]
-        )
-        lethal = lethal | (count > 0)
+        cx, cy = np.divmod(cols, occupied.shape[1])
+        k = np.arange(nz)
+        in_band = (k[None, :] >= lo[:, None]) & (k[None, :] < hi[:, None])
+        blocked = np.any(occupied[cx, cy] & in_band, axis=1)
+        lethal.reshape(-1)[cols[blocked]] = True
     res = grid.resolution
     if not lethal.any():
         sdf = np.full(grid.shape, 1e3)
