@@ -34,6 +34,7 @@ __all__ = [
     "RobotConfig",
     "StoppingCriteria",
     "TakeoffConfig",
+    "TerrainOptions",
     "load_robot_config",
     "robot_config_from_dict",
 ]
@@ -120,6 +121,32 @@ class StoppingCriteria:
 
 
 @dataclass(frozen=True)
+class TerrainOptions:
+    """How the terrain is read from the measured cloud (see :mod:`tadreamer.planning.terrain`).
+
+    The defaults suit a robot-mounted depth sensor or a dense scan at 0.1 m cells; sparse
+    airborne LiDAR wants a larger ``noise``, ``max_object_width`` (buildings) and ``max_gap``.
+    """
+
+    noise: float = _param(
+        0.01,
+        strict=False,
+        doc="m, σ of measured heights; points within max_step + 2σ of the ground are ground",
+    )
+    filter_slope_deg: float = _param(
+        45.0, doc="deg, steepest terrain the ground filter keeps as ground (not the robot's limit)"
+    )
+    max_object_width: float = _param(6.0, doc="m, widest object (box, building) the ground filter removes")
+    fit_radius: float = _param(
+        0.0, strict=False, doc="m, finest plane-fit scale (Gaussian σ = half of it); 0 = the robot radius"
+    )
+    max_gap: float = _param(
+        2.0, doc="m, largest plane-fit σ used to fill holes; cells needing more are unknown"
+    )
+    min_support: float = _param(6.0, doc="points a local plane fit needs (Gaussian-weighted count)")
+
+
+@dataclass(frozen=True)
 class PlannerOptions:
     """How the planner works (not what the robot is)."""
 
@@ -134,6 +161,7 @@ class PlannerOptions:
     air_search_resolution: float = _param(0.2, doc="m, voxel edge of the 3-D search grid")
     max_reallocations: int = _param(1, strict=False, doc="re-optimisations after a time stretch")
     moving_speed: float = _param(0.05, doc="m/s; slower counts as stopped (yaw held, no slip check)")
+    terrain: TerrainOptions = field(default_factory=TerrainOptions)
     weights: CostWeights = field(default_factory=CostWeights)
     stopping: StoppingCriteria = field(default_factory=StoppingCriteria)
 

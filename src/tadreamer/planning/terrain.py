@@ -1,34 +1,53 @@
 """2.5-D terrain from a measured cloud (``world`` frame, z up): ground vs obstacles, heights, normals.
 
-Ground is found with a progressive morphological filter (Zhang et al. 2003, IEEE TGRS 41(4)) on the
-per-cell lowest point: an opening with growing windows removes objects narrower than the window,
-and cells that drop by more than ``dh_k = max_step + tan(max_slope) · (w_k − w_{k−1}) · res`` at
-step k are not ground. The floor therefore stays ground and is never an obstacle. A point is an
-obstacle when it stands more than ``ground.max_step`` above that surface.
+**Ground filter.** A progressive morphological filter (Zhang et al. 2003, IEEE TGRS 41(4)) on
+the per-cell lowest point: openings with growing windows (up to ``terrain.max_object_width``)
+remove objects narrower than the window, and a cell whose lowest point drops by more than
+``dh_k = dh0 + tan(filter_slope) · (w_k − w_{k−1}) · res`` at step k is not ground, with
+``dh0 = max_step + 2·noise``. Wide flat-topped objects survive that test (a 2 m box, a roof), so
+a raised region (above the final opening by more than ``dh0``) that holds a near-vertical step
+(more than ``2·dh0`` and steeper than 70° between 4-neighbours) is an object, not a hill. The
+filter's slope is the terrain's, not the robot's: a steep bank is ground the robot cannot climb,
+not an obstacle. A point is ground when it lies within ``dh0`` of the local plane through the
+ground cells' lowest points, evaluated at the point's own x, y (so slopes inside a coarse cell
+do not turn ground into obstacles). The floor is therefore never an obstacle.
 
-Heights are the mean of the ground points per cell; cells without ground points (under
-obstacles, outside the scan) take the nearest ground cell's height, then the map is smoothed
-with σ = 1 cell. Slope uses the footprint-smoothed surface (what the chassis feels); roughness is
-the RMS residual against it over the footprint.
+**Surface.** Heights, slopes and roughness come from local least-squares planes through the
+ground points (first-order, Gaussian-weighted moving least squares): per cell, the plane fitted
+to the ground points with weights ``exp(−d²/2σ²)`` gives the height at the cell centre, the
+slope (its gradient) and the roughness (the RMS residual of the points about the plane, not
+their raw spread, so a smooth slope is not rough). The finest σ is half the footprint
+(``terrain.fit_radius``, default the robot radius). Where too few points support it (sparse
+data, holes under obstacles, sensor shadows) σ doubles, up to ``terrain.max_gap``: holes are
+filled by interpolation from their rims with a ``confidence`` = σ_finest / σ_used. A cell
+without ground points is filled only when the weighted centroid of its support lies within
+σ/2 of it (interpolation, never extrapolation past the scan's edge); cells that no scale
+fills are unknown and not traversable. The moments are summed once per cell and aggregated
+over a pyramid of coarser cells, so every scale costs a few Gaussian filters.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from tadreamer.frames import FloatArray
 from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.grid import Grid, bilinear
 
-__all__ = ["TerrainMap", "build_terrain", "classify_ground"]
+__all__ = ["LocalPlanes", "TerrainMap", "build_terrain", "classify_ground", "fit_local_planes"]
 
-#: Largest obstacle footprint (m) the morphological filter removes from the ground surface.
-MAX_OBSTACLE_WIDTH_M = 6.0
+#: Steepest step (deg) between neighbouring cells that still counts as sloping terrain.
+STEP_ANGLE_DEG = 70.0
+#: A raised region whose rim is at least this fraction steps down is an object, not a hill.
+RIM_STEP_FRACTION = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,12 +55,13 @@ class TerrainMap:
     """A height field over a 2-D ``grid`` (nx, ny) in ``world``.
 
     ``height`` m (terrain surface, no ride height); ``normal`` (nx, ny, 3) unit up-normals;
-    ``slope`` rad; ``roughness`` m; ``observed`` cells with ground points; ``known`` cells within
-    one footprint of an observed cell; ``traversable_terrain`` slope and roughness within limits
-    and inside the scan's x-y extent, since the robot never rolls off the measured map (holes
-    inside it are allowed, at a cost; obstacles are handled by the band field, see
-    :mod:`tadreamer.planning.esdf`);
-    ``cost`` in [0, 1] (slope, roughness, unknown), the 2-D search's terrain cost.
+    ``slope`` rad; ``roughness`` m (RMS residual about the local plane); ``observed`` cells
+    holding ground points; ``known`` cells whose surface was measured or interpolated (see the
+    module docstring); ``confidence`` in (0, 1] (1 = fitted at the finest scale, 0 = unknown);
+    ``traversable_terrain`` slope and roughness within limits on known cells, so the robot never
+    rolls off the measured map (obstacles are handled by the band field, see
+    :mod:`tadreamer.planning.esdf`); ``cost`` in [0, 1] (slope, roughness, low confidence),
+    the 2-D search's terrain cost.
     """
 
     grid: Grid
@@ -53,6 +73,7 @@ class TerrainMap:
     known: NDArray[np.bool_]
     traversable_terrain: NDArray[np.bool_]
     cost: FloatArray
+    confidence: FloatArray
 
     def height_at(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Terrain height (N,) and its gradient (N, 2) at (N, ≥2) points (bilinear)."""
@@ -64,36 +85,79 @@ class TerrainMap:
         return field[idx[:, 0], idx[:, 1]]
 
 
-def _cell_lowest(grid: Grid, points: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
-    """Lowest z per cell (inf where empty) and the flat cell index of each point."""
+@dataclass(frozen=True, eq=False)
+class LocalPlanes:
+    """A local plane per cell of ``grid``: ``height`` at the cell centre (m), ``gradient``
+    (nx, ny, 2), ``level`` (0 = finest σ, k = σ·2^k, −1 = no fit) and ``sigma`` (m) of the
+    finest scale."""
+
+    grid: Grid
+    height: FloatArray
+    gradient: FloatArray
+    level: NDArray[np.int64]
+    sigma: float
+
+    @property
+    def fitted(self) -> NDArray[np.bool_]:
+        return self.level >= 0
+
+    def at_points(self, points: FloatArray) -> FloatArray:
+        """Height (N,) of each point's own cell plane at the point's x, y (NaN where no fit)."""
+        idx = self.grid.index(points)
+        c = self.grid.center_of(idx)
+        i, j = idx[:, 0], idx[:, 1]
+        g = self.gradient[i, j]
+        h = self.height[i, j] + g[:, 0] * (points[:, 0] - c[:, 0]) + g[:, 1] * (points[:, 1] - c[:, 1])
+        return np.where(self.level[i, j] >= 0, h, np.nan)
+
+
+def _cell_lowest(grid: Grid, points: FloatArray) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.int64]]:
+    """Lowest z per cell (inf where empty), the index of that point (−1), each point's flat cell."""
     idx = grid.index(points)
     flat = idx[:, 0] * grid.shape[1] + idx[:, 1]
-    zmin = np.full(grid.shape[0] * grid.shape[1], np.inf)
-    np.minimum.at(zmin, flat, points[:, 2])
-    return zmin.reshape(grid.shape), flat
+    order = np.lexsort((points[:, 2], flat))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = flat[order[1:]] != flat[order[:-1]]
+    lowest_idx = np.full(grid.shape[0] * grid.shape[1], -1, dtype=np.int64)
+    lowest_idx[flat[order[first]]] = order[first]
+    zmin = np.where(lowest_idx >= 0, points[np.maximum(lowest_idx, 0), 2], np.inf)
+    return zmin.reshape(grid.shape), lowest_idx.reshape(grid.shape), flat
 
 
 def _nearest_fill(values: FloatArray, valid: NDArray[np.bool_]) -> FloatArray:
-    if valid.all():
+    if valid.all() or not valid.any():
         return values.copy()
     idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
     return values[tuple(idx)]
 
 
+def _ground_tolerance(robot: RobotConfig) -> float:
+    """dh0 (m): how far above the ground surface a point may lie and still be ground."""
+    return robot.ground.max_step + 2.0 * robot.planner.terrain.noise
+
+
 def _morphological_ground(
-    lowest: FloatArray, observed: NDArray[np.bool_], res: float, robot: RobotConfig
+    lowest: FloatArray,
+    observed: NDArray[np.bool_],
+    lowest_xy: FloatArray,
+    res: float,
+    robot: RobotConfig,
 ) -> NDArray[np.bool_]:
     """True for cells whose lowest point is ground (progressive morphological filter + step test).
 
-    The slope-scaled threshold keeps hills but also keeps wide, low, flat-topped objects (a
-    2 m × 2 m box 0.3 m tall). Those are bounded by a near-vertical step, which a hill is not:
-    a raised connected region (above the final opened surface by more than ``max_step``) that
-    contains a cell more than ``2·max_step`` above a 4-neighbour is an object, not terrain.
+    ``lowest_xy`` (nx, ny, 2) is where each observed cell's lowest point lies. Empty cells take
+    the nearest observed cell's lowest point; a step between 4-neighbours is measured between
+    the points the two values come from, so gaps in sparse data do not look like cliffs.
     """
-    surface = _nearest_fill(lowest, observed)
-    tan_slope = math.tan(math.radians(robot.ground.max_slope_deg))
-    dh0 = robot.ground.max_step
-    max_w = max(3, int(MAX_OBSTACLE_WIDTH_M / res) | 1)
+    opts = robot.planner.terrain
+    if observed.all() or not observed.any():
+        surface, src_xy = lowest.copy(), lowest_xy
+    else:
+        src = ndimage.distance_transform_edt(~observed, return_distances=False, return_indices=True)
+        surface, src_xy = lowest[tuple(src)], lowest_xy[tuple(src)]
+    tan_slope = math.tan(math.radians(min(opts.filter_slope_deg, 89.0)))
+    dh0 = _ground_tolerance(robot)
+    max_w = max(3, int(opts.max_object_width / res) | 1)
     windows = [3]
     while windows[-1] < max_w:
         windows.append(min(2 * windows[-1] - 1, max_w))
@@ -107,73 +171,255 @@ def _morphological_ground(
         ground &= current - opened <= dh
         current, prev_w = opened, w
     raised = surface - current > dh0
-    step = np.zeros_like(raised)
+    return ground & ~_stepped_objects(raised, surface, src_xy, res, dh0)
+
+
+def _stepped_objects(
+    raised: NDArray[np.bool_], surface: FloatArray, src_xy: FloatArray, res: float, dh0: float
+) -> NDArray[np.bool_]:
+    """Raised cells that belong to objects: segments bounded mostly by steps down.
+
+    Raised cells are split into segments that join smoothly (4-neighbours without a step between
+    them). A step is a drop of more than ``2·dh0`` that is steeper than ``STEP_ANGLE_DEG`` over
+    the run between the two cells' source points (less one cell, for where in its cell a point
+    lies). A segment is an object when at least ``RIM_STEP_FRACTION`` of its boundary edges are
+    steps down from it: a box, a roof or a canopy, but not a hill, an embankment joined to the
+    terrain at its ends, or a hillside with a house on it (the house is its own segment).
+    """
+    nx, ny = raised.shape
+    if not raised.any():
+        return raised
+    tan_step = math.tan(math.radians(STEP_ANGLE_DEG))
+    flat = np.arange(nx * ny).reshape(nx, ny)
+    pairs = []
     for axis in (0, 1):
-        d = np.diff(surface, axis=axis)
         lo_sl = [slice(None)] * 2
         hi_sl = [slice(None)] * 2
         lo_sl[axis], hi_sl[axis] = slice(None, -1), slice(1, None)
-        step[tuple(lo_sl)] |= -d > 2 * dh0
-        step[tuple(hi_sl)] |= d > 2 * dh0
-    labels, n = ndimage.label(raised, structure=np.ones((3, 3), dtype=bool))
-    if n:
-        stepped = np.bincount(labels[step & raised], minlength=n + 1) > 0
-        stepped[0] = False
-        ground &= ~stepped[labels]
-    return ground
+        lo, hi = tuple(lo_sl), tuple(hi_sl)
+        d = surface[hi] - surface[lo]
+        run = np.maximum(np.linalg.norm(src_xy[hi] - src_xy[lo], axis=-1) - res, 0.0)
+        steep = (np.abs(d) > 2 * dh0) & (np.abs(d) > tan_step * run)
+        pairs.append((flat[lo].ravel(), flat[hi].ravel(), d.ravel(), steep.ravel()))
+    a = np.concatenate([p[0] for p in pairs])
+    b = np.concatenate([p[1] for p in pairs])
+    d = np.concatenate([p[2] for p in pairs])
+    steep = np.concatenate([p[3] for p in pairs])
+    r = raised.reshape(-1)
+    join = r[a] & r[b] & ~steep
+    graph = coo_matrix((np.ones(int(join.sum())), (a[join], b[join])), shape=(nx * ny, nx * ny))
+    _, label = connected_components(graph, directed=False)
+    # boundary edges of each raised segment, and those that are steps down from it
+    cross = (r[a] | r[b]) & ((label[a] != label[b]) | ~(r[a] & r[b]))
+    a_side = cross & r[a]
+    b_side = cross & r[b]
+    n_seg = int(label.max()) + 1
+    n_edge = np.bincount(label[a[a_side]], minlength=n_seg) + np.bincount(label[b[b_side]], minlength=n_seg)
+    down_a = a_side & steep & (d < 0)  # a is higher than b
+    down_b = b_side & steep & (d > 0)
+    n_down = np.bincount(label[a[down_a]], minlength=n_seg) + np.bincount(label[b[down_b]], minlength=n_seg)
+    obj = (n_edge > 0) & (n_down >= RIM_STEP_FRACTION * n_edge)
+    return (r & obj[label]).reshape(nx, ny)
 
 
-def classify_ground(
-    points: FloatArray, grid: Grid, robot: RobotConfig
-) -> tuple[NDArray[np.bool_], FloatArray, NDArray[np.int64]]:
-    """Ground mask (N,) for the points, the reference surface per cell, and each point's flat cell."""
-    lowest, flat = _cell_lowest(grid, points)
+def _halve(values: FloatArray) -> FloatArray:
+    """Sums over 2 × 2 blocks (zero-padded to even sizes): the next level of a moment pyramid."""
+    nx, ny = values.shape
+    v = np.pad(values, ((0, nx % 2), (0, ny % 2))) if (nx % 2 or ny % 2) else values
+    return v[0::2, 0::2] + v[1::2, 0::2] + v[0::2, 1::2] + v[1::2, 1::2]
+
+
+@dataclass(frozen=True)
+class _Scale:
+    """One scale of the pyramid: ``level`` (0 = finest σ, k = σ·2^(k/2)), ``sigma_m``, the
+    filtered moments (flattened per block), the block edge in cells and blocks per row."""
+
+    level: int
+    sigma_m: float
+    moments: list[FloatArray]
+    block: int
+    row: int
+
+    def at(self, fine_i: NDArray[np.int64], fine_j: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Flat block index of fine cells (i, j)."""
+        return (fine_i // self.block) * self.row + fine_j // self.block
+
+
+def _scales(base: list[FloatArray], sigma_cells: float, res: float, max_sigma: float) -> Iterator[_Scale]:
+    """Gaussian-filtered moment grids at σ = σ₀·2^(k/2) (σ₀ = ``sigma_cells`` cells), up to
+    ``max_sigma`` m (always at least the finest). Whole octaves sum the moments over 2 × 2
+    blocks (a pyramid); half octaves filter the same blocks with σ·√2."""
+    k = 0
+    while True:
+        octave, half = divmod(k, 2)
+        s_cells = sigma_cells * (math.sqrt(2.0) if half else 1.0)
+        s_m = s_cells * res * 2**octave
+        if k > 0 and s_m > max_sigma * (1 + 1e-9):
+            return
+        if k > 0 and not half:
+            base = [_halve(b) for b in base]
+        moments = [
+            ndimage.gaussian_filter(b, s_cells, mode="constant", truncate=3.0).reshape(-1) for b in base
+        ]
+        yield _Scale(k, s_m, moments, 2**octave, base[0].shape[1])
+        k += 1
+
+
+def _cell_moments(points: FloatArray, grid: Grid, weights: list[FloatArray | None]) -> list[FloatArray]:
+    idx = grid.index(points)
+    flat = idx[:, 0] * grid.shape[1] + idx[:, 1]
+    n = grid.shape[0] * grid.shape[1]
+    return [np.bincount(flat, weights=w, minlength=n).astype(np.float64).reshape(grid.shape) for w in weights]
+
+
+def fit_local_planes(
+    points: FloatArray,
+    grid: Grid,
+    sigma: float,
+    max_sigma: float,
+    min_support: float,
+) -> LocalPlanes:
+    """Gaussian-weighted local planes through ``points`` (N, 3) on ``grid`` (see module docstring).
+
+    Per cell the smallest σ = ``sigma``·2^(k/2) <= ``max_sigma`` whose weighted support reaches
+    ``min_support`` points (and, for a cell without points, whose support is centred within σ/2
+    of the cell) is used. Moments are relative to the grid origin and the median height.
+    """
+    nx, ny = grid.shape
+    res = grid.resolution
+    out_h = np.zeros(nx * ny)
+    out_g = np.zeros((nx * ny, 2))
+    level = np.full(nx * ny, -1, dtype=np.int64)
+
+    def result() -> LocalPlanes:
+        return LocalPlanes(
+            grid, out_h.reshape(grid.shape), out_g.reshape(nx, ny, 2), level.reshape(grid.shape), sigma
+        )  # fmt: skip
+
+    if len(points) == 0:
+        return result()
+    z_ref = float(np.median(points[:, 2]))
+    x = points[:, 0] - grid.origin[0]
+    y = points[:, 1] - grid.origin[1]
+    z = points[:, 2] - z_ref
+    base = _cell_moments(points, grid, [None, x, y, z, x * x, x * y, y * y, x * z, y * z])
+    observed = base[0].reshape(-1) > 0
+    fine_i, fine_j = np.divmod(np.arange(nx * ny), ny)
+    sigma_cells = max(sigma / res, 0.5)
+    remaining = np.arange(nx * ny)
+    for scale in _scales(base, sigma_cells, res, max_sigma):
+        if not len(remaining):
+            break
+        ri, rj = fine_i[remaining], fine_j[remaining]
+        m = [v[scale.at(ri, rj)] for v in scale.moments] if scale.level > 0 else scale.moments
+        n = m[0]
+        s_m = scale.sigma_m
+        with np.errstate(invalid="ignore", divide="ignore"):
+            inv = 1.0 / np.where(n > 0, n, np.inf)
+            mx, my, mz = m[1] * inv, m[2] * inv, m[3] * inv
+            sxx = m[4] * inv - mx * mx + (0.05 * s_m) ** 2  # ridge: collinear support → a flat plane
+            sxy = m[5] * inv - mx * my
+            syy = m[6] * inv - my * my + (0.05 * s_m) ** 2
+            sxz = m[7] * inv - mx * mz
+            syz = m[8] * inv - my * mz
+            det = sxx * syy - sxy * sxy
+            gx = (syy * sxz - sxy * syz) / det
+            gy = (sxx * syz - sxy * sxz) / det
+        cx = (ri + 0.5) * res
+        cy = (rj + 0.5) * res
+        centred = np.hypot(mx - cx, my - cy) <= 0.5 * s_m
+        support = n * 2.0 * math.pi * (s_m / (res * scale.block)) ** 2
+        ok = (support >= min_support) & (observed[remaining] | centred) & np.isfinite(det) & (n > 0)
+        cells = remaining[ok]
+        out_h[cells] = (mz + gx * (cx - mx) + gy * (cy - my))[ok] + z_ref
+        out_g[cells, 0] = gx[ok]
+        out_g[cells, 1] = gy[ok]
+        level[cells] = scale.level
+        remaining = remaining[~ok]
+    return result()
+
+
+def local_rms(
+    points: FloatArray, residual: FloatArray, grid: Grid, sigma: float, max_sigma: float, min_support: float
+) -> FloatArray:
+    """Gaussian-weighted RMS (nx, ny) of per-point ``residual`` (N,) at the finest σ·2^(k/2) <=
+    ``max_sigma`` with ``min_support`` points (0 where none)."""
+    nx, ny = grid.shape
+    out = np.zeros(nx * ny)
+    if len(points) == 0:
+        return out.reshape(grid.shape)
+    base = _cell_moments(points, grid, [None, residual * residual])
+    fine_i, fine_j = np.divmod(np.arange(nx * ny), ny)
+    remaining = np.arange(nx * ny)
+    for scale in _scales(base, max(sigma / grid.resolution, 0.5), grid.resolution, max_sigma):
+        if not len(remaining):
+            break
+        c = scale.at(fine_i[remaining], fine_j[remaining])
+        n, e2 = scale.moments[0][c], scale.moments[1][c]
+        ok = n * 2.0 * math.pi * (scale.sigma_m / (grid.resolution * scale.block)) ** 2 >= min_support
+        out[remaining[ok]] = np.sqrt(e2[ok] / n[ok])
+        remaining = remaining[~ok]
+    return out.reshape(grid.shape)
+
+
+def _finest_sigma(grid: Grid, robot: RobotConfig) -> float:
+    opts = robot.planner.terrain
+    footprint = opts.fit_radius if opts.fit_radius > 0 else robot.radius
+    return max(0.5 * footprint, grid.resolution)
+
+
+def classify_ground(points: FloatArray, grid: Grid, robot: RobotConfig) -> NDArray[np.bool_]:
+    """Ground mask (N,) of ``points`` (N, 3): within dh0 of the ground cells' local plane."""
+    lowest, lowest_idx, _ = _cell_lowest(grid, points)
     observed = np.isfinite(lowest)
-    ground_cells = _morphological_ground(lowest, observed, grid.resolution, robot)
-    reference = _nearest_fill(lowest, ground_cells if ground_cells.any() else observed)
-    above = points[:, 2] - reference.reshape(-1)[flat]
-    return above <= robot.ground.max_step, reference, flat
+    lowest_xy = points[np.maximum(lowest_idx, 0), :2]
+    ground_cells = _morphological_ground(lowest, observed, lowest_xy, grid.resolution, robot)
+    if not ground_cells.any():
+        ground_cells = observed
+    seeds = points[lowest_idx[ground_cells]]
+    opts = robot.planner.terrain
+    planes = fit_local_planes(
+        seeds, grid, _finest_sigma(grid, robot), max(opts.max_gap, 2 * grid.resolution), 3.0
+    )
+    reference = planes.at_points(points)
+    if not planes.fitted.all():  # beyond every fit: the nearest ground cell's lowest point
+        filled = _nearest_fill(np.where(ground_cells, lowest, np.nan), ground_cells)
+        nearest = filled.reshape(-1)[grid.index(points) @ np.array([grid.shape[1], 1])]
+        reference = np.where(np.isnan(reference), nearest, reference)
+    return points[:, 2] - reference <= _ground_tolerance(robot)
 
 
 def build_terrain(points: FloatArray, grid: Grid, robot: RobotConfig) -> tuple[TerrainMap, NDArray[np.bool_]]:
     """Terrain map over ``grid`` and the ground mask of ``points`` (N, 3) in ``world``."""
-    res = grid.resolution
-    is_ground, reference, flat = classify_ground(points, grid, robot)
-    ncell = grid.shape[0] * grid.shape[1]
-    gflat = flat[is_ground]
-    count = np.bincount(gflat, minlength=ncell).reshape(grid.shape)
-    total = np.bincount(gflat, weights=points[is_ground, 2], minlength=ncell).reshape(grid.shape)
-    observed = count > 0
-    raw = np.where(observed, total / np.maximum(count, 1), reference)
-    height = ndimage.gaussian_filter(
-        _nearest_fill(raw, observed) if observed.any() else raw, sigma=1.0, mode="nearest"
-    )
-
-    foot = max(1.0, robot.radius / res)
-    smooth = ndimage.gaussian_filter(height, sigma=foot / 2.0, mode="nearest")
-    gx, gy = np.gradient(smooth, res)
-    normal = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
+    is_ground = classify_ground(points, grid, robot)
+    opts = robot.planner.terrain
+    sigma = _finest_sigma(grid, robot)
+    max_gap = max(opts.max_gap, 2 * grid.resolution)
+    planes = fit_local_planes(points[is_ground], grid, sigma, max_gap, opts.min_support)
+    known = planes.fitted
+    height = _nearest_fill(planes.height, known) if known.any() else planes.height
+    gradient = planes.gradient
+    normal = np.concatenate([-gradient, np.ones((*grid.shape, 1))], axis=-1)
     normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
     slope = np.arccos(np.clip(normal[..., 2], -1.0, 1.0))
-    size = int(2 * math.ceil(foot) + 1)
-    resid2 = np.where(observed, (raw - smooth) ** 2, 0.0)
-    n_obs = ndimage.uniform_filter(observed.astype(np.float64), size=size, mode="constant")
-    mean_resid2 = ndimage.uniform_filter(resid2, size=size, mode="constant") / np.maximum(n_obs, 1e-9)
-    rough = np.sqrt(np.maximum(mean_resid2, 0.0))
-    rough = np.where(n_obs > 0, rough, 0.0)
-    known = (
-        ndimage.distance_transform_edt(~observed) * res <= max(robot.radius, 2 * res)
-        if observed.any()
-        else observed
-    )
+    ground_pts = points[is_ground]
+    residual = ground_pts[:, 2] - planes.at_points(ground_pts)
+    fine = np.isfinite(residual)
+    rough = local_rms(ground_pts[fine], residual[fine], grid, sigma, max_gap, opts.min_support)
+    confidence = np.where(known, 2.0 ** (-0.5 * np.maximum(planes.level, 0)), 0.0)
+    idx = grid.index(points[is_ground])
+    observed = np.zeros(grid.shape, dtype=bool)
+    observed[idx[:, 0], idx[:, 1]] = True
 
     g = robot.ground
     max_slope = math.radians(g.max_slope_deg)
-    cx, cy = grid.centers(0), grid.centers(1)
-    lo, hi = points[:, :2].min(axis=0), points[:, :2].max(axis=0)
-    scanned = ((cx >= lo[0]) & (cx <= hi[0]))[:, None] & ((cy >= lo[1]) & (cy <= hi[1]))[None, :]
-    traversable = (slope <= max_slope) & (rough <= g.max_roughness) & scanned
-    cost = 0.5 * np.clip(slope / max_slope, 0, 1) + 0.5 * np.clip(rough / g.max_roughness, 0, 1)
-    cost = np.clip(cost + np.where(known, 0.0, 0.5), 0.0, 1.0)
-    terrain = TerrainMap(grid, height, normal, slope, rough, observed, known, traversable, cost)
+    traversable = (slope <= max_slope) & (rough <= g.max_roughness) & known
+    cost = (
+        0.5 * np.clip(slope / max_slope, 0, 1)
+        + 0.5 * np.clip(rough / g.max_roughness, 0, 1)
+        + 0.5 * (1.0 - confidence)
+    )
+    terrain = TerrainMap(
+        grid, height, normal, slope, rough, observed, known, traversable, np.clip(cost, 0.0, 1.0), confidence
+    )
     return terrain, is_ground
