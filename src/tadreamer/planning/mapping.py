@@ -30,7 +30,8 @@ class PlanningMap:
     """Terrain, 3-D signed distance field and ground band field over one ``world`` box.
 
     ``ground_points`` and ``obstacle_points`` (M, 3) are the measured points split by the terrain
-    filter; ``timing`` holds seconds per build step. ``robot`` is the config the map was built
+    filter (``ground_mask`` (N,) marks the ground points of the input cloud); ``timing`` holds
+    seconds per build step. ``robot`` is the config the map was built
     for (radius, ride height and ground limits shape the band field and traversability).
     """
 
@@ -41,6 +42,7 @@ class PlanningMap:
     obstacle_points: FloatArray
     robot: RobotConfig
     timing: dict[str, float] = field(default_factory=dict)
+    ground_mask: np.ndarray | None = None
 
     @property
     def lower(self) -> FloatArray:
@@ -96,4 +98,4 @@ def build_map(
     band = build_band_field(terrain, grid3, occ, robot)
     t3 = time.perf_counter()
     timing = {"terrain_s": t1 - t0, "esdf_s": t2 - t1, "band_s": t3 - t2, "total_s": t3 - t0}
-    return PlanningMap(terrain, esdf, band, pts[is_ground], obstacles, robot, timing)
+    return PlanningMap(terrain, esdf, band, pts[is_ground], obstacles, robot, timing, is_ground)
