@@ -16,9 +16,11 @@ product ``P = B(u) Q``, so costs at fixed parameters have gradients ``Bᵀ ∂C/
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.sparse import csr_matrix
 
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray
@@ -31,10 +33,11 @@ _M = (
 )
 
 
-def basis_matrices(n_ctrl: int, u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Dense (m, n) matrices giving p, dp/du and d²p/du² at parameters u (m,) ∈ [0, n − 3].
+def basis_matrices(n_ctrl: int, u: ArrayLike, sparse: bool = False) -> tuple[Any, Any, Any]:
+    """(m, n) matrices giving p, dp/du and d²p/du² at parameters u (m,) ∈ [0, n − 3].
 
-    Divide the derivative rows by Δt and Δt² to get velocity and acceleration.
+    Divide the derivative rows by Δt and Δt² to get velocity and acceleration. Each row has
+    four non-zeros; ``sparse=True`` returns CSR matrices (long pieces: the products stay O(m)).
     """
     if n_ctrl < 4:
         raise ValidationError(f"a cubic B-spline needs at least 4 control points, but got {n_ctrl}")
@@ -51,17 +54,26 @@ def basis_matrices(n_ctrl: int, u: ArrayLike) -> tuple[FloatArray, FloatArray, F
     cols = j[:, None] + np.arange(4)[None, :]
     mats = []
     for pw in powers:
+        if sparse:
+            rr = np.broadcast_to(rows, cols.shape).ravel()
+            mats.append(csr_matrix(((pw @ _M).ravel(), (rr, cols.ravel())), shape=(len(uu), n_ctrl)))
+            continue
         B = np.zeros((len(uu), n_ctrl))
         B[rows, cols] = pw @ _M
         mats.append(B)
     return mats[0], mats[1], mats[2]
 
 
-def jerk_matrix(n_ctrl: int) -> FloatArray:
+def jerk_matrix(n_ctrl: int, sparse: bool = False) -> Any:
     """(n − 3, n) third-difference matrix: rows give d³p/du³ on each segment (constant there)."""
-    D = np.zeros((n_ctrl - 3, n_ctrl))
     idx = np.arange(n_ctrl - 3)
-    for k, c in enumerate((-1.0, 3.0, -3.0, 1.0)):
+    coef = (-1.0, 3.0, -3.0, 1.0)
+    if sparse:
+        rows = np.repeat(idx, 4)
+        cols = (idx[:, None] + np.arange(4)[None, :]).ravel()
+        return csr_matrix((np.tile(coef, len(idx)), (rows, cols)), shape=(n_ctrl - 3, n_ctrl))
+    D = np.zeros((n_ctrl - 3, n_ctrl))
+    for k, c in enumerate(coef):
         D[idx, idx + k] = c
     return D
 
@@ -88,7 +100,7 @@ class UniformBSpline:
     def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Position, velocity, acceleration (m, d) at times t (m,) s in [0, duration] (clamped)."""
         u = np.asarray(t, dtype=np.float64).reshape(-1) / self.interval
-        B0, B1, B2 = basis_matrices(len(self.control_points), u)
+        B0, B1, B2 = basis_matrices(len(self.control_points), u, sparse=True)
         Q = self.control_points
         return B0 @ Q, (B1 @ Q) / self.interval, (B2 @ Q) / self.interval**2
 

@@ -35,6 +35,7 @@ __all__ = [
     "StoppingCriteria",
     "TakeoffConfig",
     "TerrainOptions",
+    "airborne_lidar_robot",
     "load_robot_config",
     "robot_config_from_dict",
 ]
@@ -259,3 +260,26 @@ def load_robot_config(path: str | Path | None) -> RobotConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: invalid TOML: {exc}") from None
     return robot_config_from_dict(data, str(p))
+
+
+def airborne_lidar_robot() -> RobotConfig:
+    """Settings for sparse airborne LiDAR (about 0.1–1 point/m², e.g. the ISPRS filter-test
+    samples, recentred from UTM): 1 m cells, a 0.5 m-radius outdoor robot, a ground filter for
+    buildings up to 40 m wide and 10 cm height noise, plane fits from 4 points, holes filled up
+    to σ = 8 m. Such data cannot resolve centimetre steps, so roughness is judged at 0.5 m RMS
+    about the local plane and steps at 0.2 m."""
+    return RobotConfig(
+        radius=0.5,
+        ride_height=0.3,
+        body_height=0.5,
+        ground=GroundLimits(
+            max_speed=2.0, max_acceleration=1.0, max_curvature=0.5, max_step=0.2, max_roughness=0.5
+        ),
+        planner=PlannerOptions(
+            resolution=1.0,
+            margin=2.0,
+            esdf_max_distance=3.0,
+            air_search_resolution=2.0,
+            terrain=TerrainOptions(noise=0.1, max_object_width=40.0, max_gap=8.0, min_support=4.0),
+        ),
+    )

@@ -58,11 +58,13 @@ class DistanceField:
 
 @dataclass(frozen=True, eq=False)
 class BandField:
-    """Signed distance (m, (nx, ny)) to lethal cells for ground motion over a 2-D ``grid``."""
+    """Signed distance (m, (nx, ny)) to lethal cells for ground motion over a 2-D ``grid``;
+    ``obstacle`` marks the lethal cells an obstacle makes lethal (the rest is terrain)."""
 
     grid: Grid
     sdf: FloatArray
     lethal: NDArray[np.bool_]
+    obstacle: NDArray[np.bool_] | None = None
 
     def query(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Distance (N,) m and gradient (N, 2) at (N, ≥2) points (bilinear in x, y)."""
@@ -268,6 +270,7 @@ def build_band_field(
     """
     grid = terrain.grid
     lethal = ~terrain.traversable_terrain
+    obstacle = np.zeros(grid.shape, dtype=bool)
     cols = np.flatnonzero(occupied.any(axis=2))  # only columns holding obstacles can block the band
     if len(cols):
         nz = occupied.shape[2]
@@ -281,6 +284,7 @@ def build_band_field(
         in_band = (k[None, :] >= lo[:, None]) & (k[None, :] < hi[:, None])
         blocked = np.any(occupied[cx, cy] & in_band, axis=1)
         lethal.reshape(-1)[cols[blocked]] = True
+        obstacle.reshape(-1)[cols[blocked]] = True
     res = grid.resolution
     if not lethal.any():
         sdf = np.full(grid.shape, 1e3)
@@ -290,4 +294,4 @@ def build_band_field(
         d_out = ndimage.distance_transform_edt(~lethal)
         d_in = ndimage.distance_transform_edt(lethal)
         sdf = np.where(lethal, -(d_in - 0.5), d_out - 0.5) * res
-    return BandField(grid, sdf, lethal)
+    return BandField(grid, sdf, lethal, obstacle)

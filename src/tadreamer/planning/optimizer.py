@@ -11,9 +11,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from scipy.linalg import cholesky_banded, solve_banded, solveh_banded
 from scipy.optimize import minimize
+from scipy.sparse import csr_matrix
 
 from tadreamer.frames import FloatArray
 from tadreamer.planning import costs
@@ -25,6 +28,9 @@ from tadreamer.types import Mode
 __all__ = ["OptimizationResult", "PieceProblem", "optimize_piece"]
 
 Callback = Callable[[int, float], None]
+
+#: Pieces with more control points than this use sparse basis matrices (4 non-zeros per row).
+SPARSE_ABOVE = 150
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,9 +55,13 @@ class PieceProblem:
         n = len(self.control_points)
         m = max(2, self.samples_per_knot * (n - 3) + 1)
         u = np.linspace(0.0, n - 3.0, m)
-        B0, B1, B2 = basis_matrices(n, u)
-        W, _, _ = basis_matrices(n, self.ref_params) if len(self.ref_params) else (np.zeros((0, n)),) * 3
-        self._cache.update(B0=B0, B1=B1, B2=B2, W=W, D3=jerk_matrix(n))
+        sparse = n > SPARSE_ABOVE
+        B0, B1, B2 = basis_matrices(n, u, sparse=sparse)
+        W, _, _ = basis_matrices(n, self.ref_params, sparse=sparse) if len(self.ref_params) else (None,) * 3
+        T = (lambda M: M.T.tocsr()) if sparse else (lambda M: np.ascontiguousarray(M.T))
+        self._cache.update(
+            B0=B0, B1=B1, B2=B2, W=W, D3=jerk_matrix(n, sparse=sparse), B0T=T(B0), B1T=T(B1), B2T=T(B2)
+        )
 
     @property
     def dims(self) -> list[int]:
@@ -87,18 +97,18 @@ class PieceProblem:
         def add(name: str, weight: float, cost: float, gP=None, gV=None, gA=None) -> None:
             g = np.zeros_like(Q)
             if gP is not None:
-                g += c["B0"].T @ gP
+                g += c["B0T"] @ gP
             if gV is not None:
-                g += c["B1"].T @ gV / dt
+                g += c["B1T"] @ gV / dt
             if gA is not None:
-                g += c["B2"].T @ gA / dt**2
+                g += c["B2T"] @ gA / dt**2
             out[name] = (weight * cost, weight * g)
 
         js, jg = costs.smoothness_cost(Q, c["D3"], dt)
         out["smoothness"] = (wts.smoothness * js, wts.smoothness * jg)
-        out["velocity"] = _chain(c["B1"].T / dt, costs.limit_cost(V, lim.max_speed), wts.velocity)
+        out["velocity"] = _chain(c["B1T"], costs.limit_cost(V, lim.max_speed), wts.velocity, 1 / dt)
         out["acceleration"] = _chain(
-            c["B2"].T / dt**2, costs.limit_cost(A, lim.max_acceleration), wts.acceleration
+            c["B2T"], costs.limit_cost(A, lim.max_acceleration), wts.acceleration, 1 / dt**2
         )
         if len(self.references):
             wc, wg = costs.waypoint_cost(c["W"] @ Q, self.references)
@@ -106,7 +116,7 @@ class PieceProblem:
         eps = 0.25 * self.robot.planner.moving_speed
         if ground:
             out["clearance"] = _chain(
-                c["B0"].T, costs.clearance_2d_cost(P, self.world.band, safe), wts.clearance
+                c["B0T"], costs.clearance_2d_cost(P, self.world.band, safe), wts.clearance
             )
             kc, kv, ka = costs.curvature_cost(V, A, self.robot.ground.max_curvature * 0.95, eps)
             add("curvature", wts.curvature, kc, gV=kv, gA=ka)
@@ -114,14 +124,29 @@ class PieceProblem:
             add("yaw_rate", wts.yaw_rate, yc, gV=yv, gA=ya)
         else:
             out["clearance"] = _chain(
-                c["B0"].T, costs.clearance_3d_cost(P, self.world.esdf, safe), wts.clearance
+                c["B0T"], costs.clearance_3d_cost(P, self.world.esdf, safe), wts.clearance
             )
             out["flight_height"] = _chain(
-                c["B0"].T,
+                c["B0T"],
                 costs.flight_height_cost(P, self.world.terrain, self.robot.air.min_flight_height),
                 wts.flight_height,
             )
         return out
+
+    def quadratic_hessian(self) -> Any:
+        """Per-coordinate Hessian (n_free, n_free) of the quadratic terms (smoothness, waypoints),
+        sparse, bandwidth 3: the optimiser's preconditioner."""
+        c = self._cache
+        n = len(self.control_points)
+        wts = self.robot.planner.weights
+        D3 = c["D3"][:, 3 : n - 3]
+        D3 = D3 if hasattr(D3, "tocsr") else csr_matrix(D3)
+        H = (2.0 * wts.smoothness / self.interval**5) * (D3.T @ D3)
+        if c["W"] is not None:
+            W = c["W"][:, 3 : n - 3]
+            W = W if hasattr(W, "tocsr") else csr_matrix(W)
+            H = H + (2.0 * wts.waypoint) * (W.T @ W)
+        return H.tocsr()
 
     def objective(self, x: FloatArray) -> tuple[float, FloatArray]:
         """Total cost and its gradient with respect to the free control points (flattened)."""
@@ -131,9 +156,11 @@ class PieceProblem:
         return float(f), np.ascontiguousarray(g[3 : len(g) - 3][:, self.dims]).reshape(-1)
 
 
-def _chain(BT: FloatArray, term: tuple[float, FloatArray], weight: float) -> tuple[float, FloatArray]:
+def _chain(
+    BT: Any, term: tuple[float, FloatArray], weight: float, scale: float = 1.0
+) -> tuple[float, FloatArray]:
     cost, grad = term
-    return weight * cost, weight * (BT @ grad)
+    return weight * cost, (weight * scale) * (BT @ grad)
 
 
 @dataclass(frozen=True)
@@ -148,24 +175,42 @@ class OptimizationResult:
 
 
 def optimize_piece(
-    problem: PieceProblem, stopping: StoppingCriteria | None = None, callback: Callback | None = None
+    problem: PieceProblem,
+    stopping: StoppingCriteria | None = None,
+    callback: Callback | None = None,
+    precondition: bool = True,
 ) -> OptimizationResult:
-    """Minimise the piece's cost with L-BFGS (scipy) from its initial control points."""
+    """Minimise the piece's cost with L-BFGS (scipy) from its initial control points.
+
+    Preconditioned: L-BFGS runs on y with x = x₀ + U⁻¹ y, where UᵀU is the exact Hessian of the
+    quadratic terms (jerk, waypoints; banded Cholesky). The jerk term alone has a condition
+    number growing like n⁶ (its slow, low-frequency modes are what made plain L-BFGS stop
+    unconverged); in y it is the identity, so the iterations go to the constraint terms.
+    """
     stop = stopping or problem.robot.planner.stopping
     if problem.n_free == 0:
         f, _ = problem.objective(np.zeros(0))
         return OptimizationResult(problem.control_points.copy(), f, 0, True, "no free control points")
     x0 = problem.initial()
+    d = len(problem.dims)
+    to_x, grad_y = _identity_map, _identity_map
+    if precondition and problem.n_free > 1:
+        to_x, grad_y = _cholesky_maps(problem.quadratic_hessian(), x0, d)
     it = [0]
 
-    def cb(xk: FloatArray) -> None:
+    def fun(y: FloatArray) -> tuple[float, FloatArray]:
+        f, g = problem.objective(to_x(y))
+        return f, grad_y(g)
+
+    def cb(yk: FloatArray) -> None:
         it[0] += 1
         if callback is not None:
-            callback(it[0], problem.objective(xk)[0])
+            callback(it[0], problem.objective(to_x(yk))[0])
 
+    y0 = np.zeros_like(x0) if to_x is not _identity_map else x0
     res = minimize(
-        problem.objective,
-        x0,
+        fun,
+        y0,
         jac=True,
         method="L-BFGS-B",
         callback=cb,
@@ -176,10 +221,34 @@ def optimize_piece(
             "maxcor": stop.memory,
         },
     )
-    Q = problem.full(res.x)
+    Q = problem.full(to_x(res.x))
     if problem.mode is Mode.GROUND:
         Q = fit_terrain_height(Q, problem.interval, problem.world, problem.robot)
     return OptimizationResult(Q, float(res.fun), int(res.nit), bool(res.success), str(res.message))
+
+
+def _identity_map(v: FloatArray) -> FloatArray:
+    return v
+
+
+def _cholesky_maps(H: Any, x0: FloatArray, d: int):
+    """x(y) = x₀ + U⁻¹ y and ∇_y = U⁻ᵀ ∇_x for H = UᵀU (banded, bandwidth 3), per coordinate."""
+    n = H.shape[0]
+    ab = _upper_bands(H, 3)
+    ab[3] += 1e-9 * max(float(ab[3].max()), 1e-12)  # keep it positive definite
+    U = cholesky_banded(ab, lower=False)
+    low = np.zeros_like(U)  # Uᵀ in lower banded storage
+    for k in range(4):
+        low[k, : n - k] = U[3 - k, k:]
+    X0 = x0.reshape(n, d)
+
+    def to_x(y: FloatArray) -> FloatArray:
+        return (X0 + solve_banded((0, 3), U, y.reshape(n, d))).reshape(-1)
+
+    def grad_y(g: FloatArray) -> FloatArray:
+        return solve_banded((3, 0), low, g.reshape(n, d)).reshape(-1)
+
+    return to_x, grad_y
 
 
 def fit_terrain_height(
@@ -188,30 +257,41 @@ def fit_terrain_height(
     """Ground z control points minimising the terrain term plus z-jerk, given x, y (exact, linear).
 
     With x(t), y(t) fixed, ``w_t Σ (z − h(x, y) − ride_height)² + w_s ∫ z⃛² dt`` is quadratic in
-    the free z control points, so its minimiser is one small linear solve. The three control
+    the free z control points, so its minimiser is one banded linear solve. The three control
     points at each end stay fixed (the piece starts and ends at rest on the terrain).
     """
     n = len(Q)
     if n <= 6:
         return Q
     u = np.linspace(0.0, n - 3.0, samples_per_knot * (n - 3) + 1)
-    B0, _, _ = basis_matrices(n, u)
+    B0, _, _ = basis_matrices(n, u, sparse=True)
     P = B0 @ Q
     h, _ = world.terrain.height_at(P)
     target = h + robot.ride_height
     w = robot.planner.weights
-    D3 = jerk_matrix(n)
-    free = slice(3, n - 3)
+    D3 = jerk_matrix(n, sparse=True)
     fixed = np.r_[0:3, n - 3 : n]
     z = Q[:, 2].copy()
-    A = B0[:, free]
+    B0 = B0.tocsc()
+    D3 = D3.tocsc()
+    A = B0[:, 3 : n - 3]
     b = target - B0[:, fixed] @ z[fixed]
-    S = D3[:, free] * (max(w.smoothness, 1e-9) / interval**5) ** 0.5
-    c = -(D3[:, fixed] @ z[fixed]) * (max(w.smoothness, 1e-9) / interval**5) ** 0.5
+    k = (max(w.smoothness, 1e-9) / interval**5) ** 0.5
+    S = D3[:, 3 : n - 3] * k
+    c = -(D3[:, fixed] @ z[fixed]) * k
     wt = max(w.terrain, 1e-9)
-    lhs = wt * A.T @ A + S.T @ S
-    rhs = wt * A.T @ b + S.T @ c
-    z[free] = np.linalg.solve(lhs, rhs)
+    lhs = (wt * (A.T @ A) + S.T @ S).tocsr()
+    rhs = wt * (A.T @ b) + S.T @ c
+    z[3 : n - 3] = solveh_banded(_upper_bands(lhs, 3), rhs)
     out = Q.copy()
     out[:, 2] = z
     return out
+
+
+def _upper_bands(M: Any, bandwidth: int) -> FloatArray:
+    """Upper banded storage (bandwidth + 1, n) of a symmetric (sparse) matrix for ``solveh_banded``."""
+    n = M.shape[0]
+    ab = np.zeros((bandwidth + 1, n))
+    for k in range(bandwidth + 1):
+        ab[bandwidth - k, k:] = M.diagonal(k)
+    return ab

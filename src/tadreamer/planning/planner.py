@@ -15,15 +15,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from tadreamer.errors import ValidationError
-from tadreamer.frames import FloatArray, Frame
+from tadreamer.frames import FloatArray, Frame, wrap_angle
 from tadreamer.planning.bspline import UniformBSpline
 from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.mapping import PlanningMap, build_map
 from tadreamer.planning.metrics import trajectory_metrics
-from tadreamer.planning.optimizer import PieceProblem, optimize_piece
+from tadreamer.planning.optimizer import PieceProblem, fit_terrain_height, optimize_piece
 from tadreamer.planning.profiles import RestToRest, min_jerk_fraction, rest_to_rest
 from tadreamer.planning.segments import Piece, PreparedWaypoint, guide_path, layout_pieces, prepare_waypoints
 from tadreamer.planning.timing import (
@@ -31,7 +32,6 @@ from tadreamer.planning.timing import (
     arc_to_parameter,
     initial_control_points,
     limit_ratio,
-    resample_polyline,
 )
 from tadreamer.planning.yaw import air_yaw, ground_yaw, turn_duration, unwrap_to
 from tadreamer.types import Event, Mode, PointCloud, Trajectory, Waypoints
@@ -54,6 +54,7 @@ class PlannedPiece:
     ref_times: tuple[float, ...] = ()
     ref_yaws: tuple[float, ...] = ()
     iterations: int = 0
+    end_yaw: float = float("nan")
 
     @property
     def duration(self) -> float:
@@ -134,10 +135,10 @@ def plan(
         timing["prepare_s"] = time.perf_counter() - t0
         stage = {"search_s": 0.0, "optimize_s": 0.0, "check_s": 0.0}
         warnings: list[str] = []
-        motions = [_plan_piece(world, p, robot, stage, warnings) for p in pieces]
+        fits = [_plan_piece(world, p, robot, stage, warnings) for p in pieces]
         timing.update(stage)
         t1 = time.perf_counter()
-        planned = _assemble(pieces, motions, prepared, robot)
+        planned = _assemble(pieces, fits, prepared, robot)
         traj = _sample(planned, robot, prepared[0].yaw)
         timing["sample_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
@@ -153,67 +154,121 @@ def plan(
 # --------------------------------------------------------------------------- one piece
 
 
+@dataclass(frozen=True, eq=False)
+class _Fit:
+    """One timed motion of a piece and the references it carries (``refs`` indexes the piece's)."""
+
+    motion: Motion
+    params: FloatArray
+    iterations: int
+    refs: tuple[int, ...] = ()
+    how: str = "smooth"
+
+
 def _plan_piece(
     world: PlanningMap, piece: Piece, robot: RobotConfig, stage: dict[str, float], warnings: list[str]
-) -> tuple[Motion, FloatArray, int]:
-    """Motion of one piece, the knot-unit parameters of its references, L-BFGS iterations."""
+) -> list[_Fit]:
+    """Motions of one piece, in order (more than one where the piece had to stop at a corner)."""
     if piece.kind == "takeoff":
-        return (
-            rest_to_rest(piece.start, piece.end, robot.takeoff.speed, robot.air.max_acceleration),
-            np.zeros(0),
-            0,
-        )
+        return [
+            _Fit(
+                rest_to_rest(piece.start, piece.end, robot.takeoff.speed, robot.air.max_acceleration),
+                np.zeros(0),
+                0,
+            )
+        ]
     if piece.kind == "land":
-        return (
-            rest_to_rest(piece.start, piece.end, robot.landing.speed, robot.air.max_acceleration),
-            np.zeros(0),
-            0,
-        )
+        return [
+            _Fit(
+                rest_to_rest(piece.start, piece.end, robot.landing.speed, robot.air.max_acceleration),
+                np.zeros(0),
+                0,
+            )
+        ]
     t0 = time.perf_counter()
     poly, ref_arc = guide_path(world, piece, robot)
     stage["search_s"] += time.perf_counter() - t0
     length = float(np.sum(np.linalg.norm(np.diff(poly, axis=0), axis=1)))
     if length < 1e-3:
-        return RestToRest(piece.start, piece.end, DWELL_S), np.zeros(0), 0
+        return [_Fit(RestToRest(piece.start, piece.end, DWELL_S), np.zeros(0), 0)]
+    fits = _fit_guide(world, piece, poly, ref_arc, np.arange(len(piece.references)), robot, stage, warnings)
+    if len(fits) > 1:
+        warnings.append(
+            f"segment {piece.segment} ({piece.mode.value}): no smooth curve met every limit; it stops "
+            f"and turns in place at {len(fits) - 1} corner(s) of its collision-free guide path"
+        )
+    return fits
+
+
+def _fit_guide(
+    world: PlanningMap,
+    piece: Piece,
+    poly: FloatArray,
+    ref_arc: FloatArray,
+    ref_ids: NDArray[np.int64],
+    robot: RobotConfig,
+    stage: dict[str, float],
+    warnings: list[str],
+) -> list[_Fit]:
+    """Smooth B-spline along the guide ``poly`` (K, 3) through its references, else split.
+
+    An accepted curve is collision-free (dense check) and, on the ground, has κ <= κ_max
+    wherever it moves. When neither optimisation round gives one, the guide is split at the
+    interior vertex nearest the violation and each half is fitted on its own, at rest at the
+    split (where a ground robot turns in place). A single straight leg is always accepted: its
+    control points are collinear (κ = 0) and it stays on the checked guide leg.
+    """
+    if len(poly) == 2:
+        return [_straight(world, piece, poly, ref_arc, ref_ids, robot, stage)]
+    result, where = _smooth(world, piece, poly, ref_arc, ref_ids, robot, stage)
+    if result is not None:
+        return [result]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
+    k = 1 + int(np.argmin(np.abs(arc[1:-1] - where)))  # the interior vertex nearest the violation
+    first = ref_arc < arc[k] - 1e-9
+    second = ref_arc > arc[k] + 1e-9
+    return _fit_guide(
+        world, piece, poly[: k + 1], ref_arc[first], ref_ids[first], robot, stage, warnings
+    ) + _fit_guide(world, piece, poly[k:], ref_arc[second] - arc[k], ref_ids[second], robot, stage, warnings)
+
+
+def _smooth(
+    world: PlanningMap,
+    piece: Piece,
+    poly: FloatArray,
+    ref_arc: FloatArray,
+    ref_ids: NDArray[np.int64],
+    robot: RobotConfig,
+    stage: dict[str, float],
+) -> tuple[_Fit | None, float]:
+    """The optimised curve if one round meets every hard check, else None and the arc length
+    (m along the guide) of the worst violation."""
+    length = float(np.sum(np.linalg.norm(np.diff(poly, axis=0), axis=1)))
     lim = robot.ground if piece.mode is Mode.GROUND else robot.air
     opts = robot.planner
     w0 = opts.weights
     stop = opts.stopping
     longer = dataclasses.replace(stop, max_iterations=4 * stop.max_iterations)
-    # (weights, knot interval, follow the guide polyline, stopping): each retry is more conservative
-    attempts = (
-        (w0, opts.knot_interval, False, stop),
-        (
-            dataclasses.replace(w0, clearance=w0.clearance * 10, curvature=w0.curvature * 20),
-            opts.knot_interval,
-            False,
-            longer,
-        ),
-        (
-            dataclasses.replace(
-                w0, clearance=w0.clearance * 10, curvature=w0.curvature * 20, waypoint=w0.waypoint * 50
-            ),
-            opts.knot_interval / 2,
-            True,
-            longer,
-        ),
+    # each round is more conservative: (weights, stopping)
+    rounds = (
+        (w0, stop),
+        (dataclasses.replace(w0, clearance=w0.clearance * 10, curvature=w0.curvature * 20), longer),
     )
-    worst = None
-    last_kappa = None
+    refs = piece.references[ref_ids] if len(ref_ids) else np.zeros((0, 3))
     iterations = 0
-    for weights, knot, follow, stopping in attempts:
+    where = 0.5 * length
+    worst = -np.inf
+    frac = opts.nominal_speed_fraction
+    for weights, stopping in rounds:
         r = dataclasses.replace(robot, planner=dataclasses.replace(opts, weights=weights))
         t1 = time.perf_counter()
-        frac = opts.nominal_speed_fraction
-        n, dt, pt, ps = allocate(length, frac * lim.max_speed, frac * lim.max_acceleration, knot)
+        n, dt, pt, ps = allocate(
+            length, frac * lim.max_speed, frac * lim.max_acceleration, opts.knot_interval
+        )
         Q = initial_control_points(poly, n, (pt, ps))
         if piece.mode is Mode.GROUND:
             Q = _on_terrain(world, Q, robot)
-        refs, params = piece.references, arc_to_parameter(ref_arc, n, (pt, ps))
-        if follow:  # pull the curve onto the collision-free guide polyline (every knot)
-            arc = np.linspace(0.0, length, n - 3)[1:-1]
-            refs = np.vstack([refs, resample_polyline(poly, arc)])
-            params = np.concatenate([params, arc_to_parameter(arc, n, (pt, ps))])
+        params = arc_to_parameter(ref_arc, n, (pt, ps))
         for _ in range(opts.max_reallocations + 1):
             problem = PieceProblem(piece.mode, Q, dt, refs, params, world, r, opts.cost_samples_per_knot)
             res = optimize_piece(problem, stopping)
@@ -223,41 +278,63 @@ def _plan_piece(
             if ratio <= 1.0:
                 break
             dt *= ratio * 1.02
-        ratio = limit_ratio(UniformBSpline(Q, dt), piece.mode, robot)
-        if ratio > 1.0:
-            dt *= ratio * 1.001
-        spline = UniformBSpline(Q, dt)
+        spline = _meet_limits(UniformBSpline(Q, dt), piece.mode, robot)
         stage["optimize_s"] += time.perf_counter() - t1
         t2 = time.perf_counter()
-        where, clearance = _collision(world, spline, piece.mode, robot)
-        kappa = _max_curvature(spline, robot) if piece.mode is Mode.GROUND else 0.0
+        violation = _violation(world, spline, piece.mode, robot)
         stage["check_s"] += time.perf_counter() - t2
-        if where is None and kappa <= 1.05 * robot.ground.max_curvature:
-            return spline, params[: len(piece.references)], iterations
-        if where is None:
-            last_kappa = (spline, params[: len(piece.references)], iterations, kappa)
-            warnings.append(
-                f"segment {piece.segment} (ground): curvature {kappa:.2f} 1/m exceeds κ_max "
-                f"{robot.ground.max_curvature:g}, re-optimising with a larger curvature weight"
-            )
-            continue
-        worst = (where, clearance)
-        warnings.append(
-            f"segment {piece.segment} ({piece.mode.value}): optimised curve touched an obstacle at "
-            f"{np.round(where, 2).tolist()}, re-optimising with more clearance weight"
-        )
-    if last_kappa is not None:  # collision-free but too curved: keep the best collision-free one
-        spline, params, iterations, kappa = last_kappa
-        warnings.append(
-            f"segment {piece.segment} (ground): kept a curvature of {kappa:.2f} 1/m > κ_max "
-            f"{robot.ground.max_curvature:g} (soft constraint not met)"
-        )
-        return spline, params, iterations
-    assert worst is not None
-    raise piece.blocked(
-        f"the optimised trajectory keeps colliding near {np.round(worst[0], 2).tolist()} "
-        f"(clearance {worst[1]:.3f} m < radius {robot.radius:g} m)"
-    )
+        if violation is None:
+            return _Fit(spline, params, iterations, tuple(int(i) for i in ref_ids)), 0.0
+        t_bad, badness = violation
+        if badness > worst:
+            worst = badness
+            P, _, _ = spline.evaluate(np.array([t_bad]))
+            where = float(_arc_of(poly, P[0]))
+    return None, where
+
+
+def _straight(
+    world: PlanningMap,
+    piece: Piece,
+    leg: FloatArray,
+    ref_arc: FloatArray,
+    ref_ids: NDArray[np.int64],
+    robot: RobotConfig,
+    stage: dict[str, float],
+) -> _Fit:
+    """Rest-to-rest motion along one straight guide leg (2, 3): collinear control points at a
+    trapezoidal pace (κ = 0, on the checked leg), ground height fitted to the terrain."""
+    t1 = time.perf_counter()
+    lim = robot.ground if piece.mode is Mode.GROUND else robot.air
+    opts = robot.planner
+    length = float(np.linalg.norm(leg[1] - leg[0]))
+    n, dt, pt, ps = allocate(length, lim.max_speed, lim.max_acceleration, opts.knot_interval)
+    Q = initial_control_points(leg, n, (pt, ps))
+    if piece.mode is Mode.GROUND:
+        Q = fit_terrain_height(_on_terrain(world, Q, robot), dt, world, robot)
+    spline = _meet_limits(UniformBSpline(Q, dt), piece.mode, robot)
+    stage["optimize_s"] += time.perf_counter() - t1
+    return _Fit(spline, arc_to_parameter(ref_arc, n, (pt, ps)), 0, tuple(int(i) for i in ref_ids), "straight")
+
+
+def _meet_limits(spline: UniformBSpline, mode: Mode, robot: RobotConfig) -> UniformBSpline:
+    """Stretch time so speed, acceleration and (ground) yaw rate are within the limits."""
+    ratio = limit_ratio(spline, mode, robot, samples_per_knot=16)
+    if ratio > 1.0:
+        return UniformBSpline(spline.control_points, spline.interval * ratio * 1.001)
+    return spline
+
+
+def _arc_of(poly: FloatArray, point: FloatArray) -> float:
+    """Arc length (m) along ``poly`` of its point nearest ``point``."""
+    a, b = poly[:-1], poly[1:]
+    d = b - a
+    L2 = np.maximum(np.sum(d * d, axis=1), 1e-18)
+    t = np.clip(np.sum((point[None] - a) * d, axis=1) / L2, 0.0, 1.0)
+    dist = np.linalg.norm(a + t[:, None] * d - point[None], axis=1)
+    k = int(np.argmin(dist))
+    seg = np.sqrt(L2)
+    return float(np.sum(seg[:k]) + t[k] * seg[k])
 
 
 def _on_terrain(world: PlanningMap, Q: FloatArray, robot: RobotConfig) -> FloatArray:
@@ -267,26 +344,21 @@ def _on_terrain(world: PlanningMap, Q: FloatArray, robot: RobotConfig) -> FloatA
     return out
 
 
-def _max_curvature(spline: UniformBSpline, robot: RobotConfig) -> float:
-    """Largest planar curvature (1/m) over dense samples moving at >= ``moving_speed``."""
-    n = len(spline.control_points)
-    _, V, A = spline.evaluate(np.linspace(0.0, spline.duration, 8 * (n - 3) + 1))
-    s = np.hypot(V[:, 0], V[:, 1])
-    moving = s >= robot.planner.moving_speed
-    if not moving.any():
-        return 0.0
-    return float(np.max(np.abs(V[:, 0] * A[:, 1] - V[:, 1] * A[:, 0])[moving] / s[moving] ** 3))
-
-
-def _collision(
+def _violation(
     world: PlanningMap, spline: UniformBSpline, mode: Mode, robot: RobotConfig
-) -> tuple[FloatArray | None, float]:
-    """First sample (spacing <= half a cell) closer than the radius to an obstacle, and its clearance."""
+) -> tuple[float, float] | None:
+    """The worst hard-limit violation of a curve as (time s, badness), or None when it is clean.
+
+    Dense samples (16 per knot and at most half a cell apart): a collision (closer than the
+    radius to an obstacle; in the air also to the terrain) has badness 1 + depth (m); a ground
+    curvature above κ_max where the planar speed is at least ``moving_speed``, κ/κ_max − 1.
+    """
     n = len(spline.control_points)
     Q = spline.control_points
     arc = float(np.sum(np.linalg.norm(np.diff(Q, axis=0), axis=1)))
-    m = max(8 * (n - 3), math.ceil(arc / (0.5 * world.terrain.grid.resolution)))
-    P, _, _ = spline.evaluate(np.linspace(0.0, spline.duration, m + 1))
+    m = max(16 * (n - 3), math.ceil(arc / (0.5 * world.terrain.grid.resolution)))
+    t = np.linspace(0.0, spline.duration, m + 1)
+    P, V, A = spline.evaluate(t)
     if mode is Mode.GROUND:
         d, _ = world.band.query(P)
     else:
@@ -294,41 +366,58 @@ def _collision(
         h, _ = world.terrain.height_at(P)
         d = np.minimum(d, P[:, 2] - h)
     bad = d < robot.radius - 1e-3
-    if not bad.any():
-        return None, float(d.min())
-    i = int(np.argmin(d))
-    return P[i], float(d[i])
+    if bad.any():
+        i = int(np.argmin(d))
+        return float(t[i]), 1.0 + float(robot.radius - d[i])
+    if mode is Mode.GROUND:
+        kappa = planar_curvature(V, A, robot.planner.moving_speed)
+        i = int(np.argmax(kappa))
+        if kappa[i] > robot.ground.max_curvature * (1 + 1e-6):
+            return float(t[i]), float(kappa[i] / robot.ground.max_curvature - 1.0)
+    return None
+
+
+def planar_curvature(V: FloatArray, A: FloatArray, moving_speed: float) -> FloatArray:
+    """|vₓa_y − v_ya_x| / |v|³ (1/m) where the planar speed >= ``moving_speed``, else 0."""
+    s = np.hypot(V[:, 0], V[:, 1])
+    moving = s >= moving_speed
+    out = np.zeros(len(V))
+    out[moving] = np.abs(V[moving, 0] * A[moving, 1] - V[moving, 1] * A[moving, 0]) / s[moving] ** 3
+    return out
 
 
 # --------------------------------------------------------------------------- timeline and yaw
 
 
 def _assemble(
-    pieces: list[Piece], motions: list, prepared: list[PreparedWaypoint], robot: RobotConfig
+    pieces: list[Piece], fits: list[list[_Fit]], prepared: list[PreparedWaypoint], robot: RobotConfig
 ) -> list[PlannedPiece]:
-    """Timed pieces in order, with in-place turns where the yaw must change at a standstill."""
+    """Timed pieces in order (a piece fitted in parts gives one planned piece per part)."""
     out: list[PlannedPiece] = []
     t = 0.0
-    for piece, (motion, params, iters) in zip(pieces, motions, strict=True):
-        ref_times: tuple[float, ...] = ()
-        if isinstance(motion, UniformBSpline) and len(params):
-            ref_times = tuple(
-                float(v) for v in np.clip(params, 0, len(motion.control_points) - 3) * motion.interval
+    for piece, parts in zip(pieces, fits, strict=True):
+        for k, fit in enumerate(parts):
+            motion = fit.motion
+            ref_times: tuple[float, ...] = ()
+            if isinstance(motion, UniformBSpline) and len(fit.params):
+                ref_times = tuple(
+                    float(v) for v in np.clip(fit.params, 0, len(motion.control_points) - 3) * motion.interval
+                )
+            out.append(
+                PlannedPiece(
+                    piece.kind,
+                    piece.mode,
+                    piece.segment,
+                    t,
+                    motion,
+                    tuple(piece.ref_indices[i] for i in fit.refs),
+                    ref_times,
+                    tuple(float(piece.ref_yaws[i]) for i in fit.refs),
+                    fit.iterations,
+                    piece.end_yaw if k == len(parts) - 1 else float("nan"),
+                )
             )
-        out.append(
-            PlannedPiece(
-                piece.kind,
-                piece.mode,
-                piece.segment,
-                t,
-                motion,
-                piece.ref_indices,
-                ref_times,
-                tuple(float(v) for v in piece.ref_yaws),
-                iters,
-            )
-        )
-        t += motion.duration
+            t += motion.duration
     return out
 
 
@@ -385,6 +474,7 @@ def _sample(planned: list[PlannedPiece], robot: RobotConfig, initial_yaw: float 
         group = [p]
         if p.kind == "air" and i + 1 < len(planned) and planned[i + 1].kind == "land":
             group.append(planned[i + 1])
+        n_group = len(group)
         starts = list(np.cumsum([p.t0 + shift] + [q.duration for q in group[:-1]]))
         times, pos, vel, acc = _evaluate(group, starts, dt)
         if p.kind == "ground":
@@ -417,7 +507,9 @@ def _sample(planned: list[PlannedPiece], robot: RobotConfig, initial_yaw: float 
             target = np.nan
             j = i + len(group)
             if len(group) == 2 and j < len(planned) and heading0[j] is not None:
-                target = heading0[j]
+                target = heading0[j]  # touchdown facing the way it will roll
+            elif np.isfinite(group[-1].end_yaw):
+                target = group[-1].end_yaw
             elif p.ref_yaws and np.isfinite(p.ref_yaws[-1]):
                 target = p.ref_yaws[-1]
             at = np.concatenate([[0.0], np.asarray(p.ref_times), [span]])
@@ -425,14 +517,41 @@ def _sample(planned: list[PlannedPiece], robot: RobotConfig, initial_yaw: float 
             t_all = np.concatenate([tl + (s - starts[0]) for tl, s in zip(times, starts, strict=True)])
             y_all = air_yaw(t_all, at, ay, robot.air.max_yaw_rate)
             yaws = np.split(y_all, np.cumsum([len(tl) for tl in times])[:-1])
+            rest = float(wrap_angle(target - y_all[-1])) if np.isfinite(target) else 0.0
+            if abs(rest) > math.radians(0.5):
+                # the flight was too short to turn at the rate limit: finish the turn hovering
+                # where the flight stops (above the landing cell), then descend facing the heading
+                y_end = float(yaws[0][-1])
+                T_turn = turn_duration(float(wrap_angle(target - y_end)), robot.air.max_yaw_rate)
+                tl, s0 = times[0], starts[0]
+                emit(tl + s0, pos[0], vel[0], acc[0], yaws[0], [Mode.AIR] * len(tl), [None] * len(tl))
+                y_goal = y_end + float(wrap_angle(target - y_end))
+                emit(*_turn_chunk(pos[0][-1], y_end, y_goal, T_turn, s0 + p.duration, dt, Mode.AIR))
+                shift += T_turn
+                group, times, pos, vel, acc = group[1:], times[1:], pos[1:], vel[1:], acc[1:]
+                starts = [s + T_turn for s in starts[1:]]
+                if group:
+                    times, pos, vel, acc = _evaluate(group, starts, dt)
+                yaws = [np.full(len(tl), y_goal) for tl in times]
+                prev_yaw = y_goal
         for q, tl, s0, P, V, A, Y in zip(group, times, starts, pos, vel, acc, yaws, strict=True):
             events: list[Event | None] = [None] * len(tl)
             if q.kind == "takeoff":
                 events[0] = Event.TAKEOFF
             emit(tl + s0, P, V, A, Y, [q.mode] * len(tl), events)
-        pending_land = group[-1].kind == "land"
-        prev_yaw = float(yaws[-1][-1])
-        i += len(group)
+        pending_land = bool(group) and group[-1].kind == "land"
+        if yaws:
+            prev_yaw = float(yaws[-1][-1])
+        i += n_group
+        if p.kind == "ground" and np.isfinite(p.end_yaw) and prev_yaw is not None:  # face the end yaw
+            goal = prev_yaw + float(wrap_angle(p.end_yaw - prev_yaw))
+            T_turn = turn_duration(goal - prev_yaw, robot.ground.max_yaw_rate)
+            if T_turn > 0:
+                t_end = p.t0 + shift + p.duration
+                P_end, _, _ = p.motion.evaluate(np.array([p.duration]))
+                emit(*_turn_chunk(P_end[0], prev_yaw, goal, T_turn, t_end, dt))
+                shift += T_turn
+                prev_yaw = goal
     last = planned[-1]
     end_t = float(sum(q.duration for q in planned)) + shift
     if end_t > chunks[-1][0][-1] + 1e-9:
@@ -454,8 +573,16 @@ def _sample(planned: list[PlannedPiece], robot: RobotConfig, initial_yaw: float 
     return Trajectory(t, cols[0], cols[1], cols[2], cols[3], tuple(modes), tuple(events), Frame.WORLD)
 
 
-def _turn_chunk(position: FloatArray, yaw0: float, yaw1: float, duration: float, t0: float, dt: float):
-    """Samples of an in-place minimum-jerk turn yaw0 → yaw1 starting at global time t0."""
+def _turn_chunk(
+    position: FloatArray,
+    yaw0: float,
+    yaw1: float,
+    duration: float,
+    t0: float,
+    dt: float,
+    mode: Mode = Mode.GROUND,
+):
+    """Samples of an in-place (or hovering) minimum-jerk turn yaw0 → yaw1 starting at global time t0."""
     tl = _local_grid(t0, duration, dt)
     s, _, _ = min_jerk_fraction(tl / duration)
     n = len(tl)
@@ -466,6 +593,6 @@ def _turn_chunk(position: FloatArray, yaw0: float, yaw1: float, duration: float,
         np.zeros((n, 3)),
         np.zeros((n, 3)),
         yaw0 + s * (yaw1 - yaw0),
-        [Mode.GROUND] * n,
+        [mode] * n,
         [None] * n,
     )

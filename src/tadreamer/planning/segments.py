@@ -10,6 +10,7 @@ point above a checked landing cell near the next ground waypoint and descends ve
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -19,6 +20,7 @@ import numpy as np
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray
 from tadreamer.planning.config import RobotConfig
+from tadreamer.planning.diagnose import explain_air_block, explain_ground_block
 from tadreamer.planning.errors import PlanningInfeasibleError
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.planning.search import air_checker, air_path, ground_checker, ground_path, straight_leg_free
@@ -50,8 +52,8 @@ class Piece:
     """One piece of the mission, from ``start`` to ``end`` (3,) m, at rest at both ends.
 
     ``references`` (K, 3) are the soft waypoints in between (input indices ``ref_indices``,
-    yaws ``ref_yaws``, NaN = none); ``segment`` is the mode segment it belongs to, which spans
-    input waypoints ``first``…``last``.
+    yaws ``ref_yaws``, NaN = none); ``end_yaw`` the yaw asked for at ``end`` (NaN = none);
+    ``segment`` is the mode segment it belongs to, which spans input waypoints ``first``…``last``.
     """
 
     kind: PieceKind
@@ -63,6 +65,7 @@ class Piece:
     references: FloatArray
     ref_indices: tuple[int, ...]
     ref_yaws: FloatArray
+    end_yaw: float = float("nan")
 
     @property
     def mode(self) -> Mode:
@@ -230,7 +233,10 @@ def layout_pieces(world: PlanningMap, prepared: list[PreparedWaypoint], robot: R
                 near = np.linalg.norm(prepared[idx[0]].position - current) < 1e-2
                 refs = idx[1:-1] if near else idx[:-1]
             end = prepared[idx[-1]].position if (current is None or len(idx) > 1) else start
-            pieces.append(make("ground", s, idx, start, end, list(refs)))
+            piece = make("ground", s, idx, start, end, list(refs))
+            if s == len(runs) - 1 and prepared[idx[-1]].yaw is not None:  # face it at the end
+                piece = dataclasses.replace(piece, end_yaw=float(prepared[idx[-1]].yaw))  # type: ignore[arg-type]
+            pieces.append(piece)
             current = end
             continue
         if current is not None:
@@ -257,9 +263,9 @@ def layout_pieces(world: PlanningMap, prepared: list[PreparedWaypoint], robot: R
             current = touchdown
         else:
             end = prepared[idx[-1]].position
-            pieces.append(
-                make("air", s, idx, start, end, refs[:-1] if refs and refs[-1] == idx[-1] else refs)
-            )
+            last = make("air", s, idx, start, end, refs[:-1] if refs and refs[-1] == idx[-1] else refs)
+            yaw_end = prepared[idx[-1]].yaw
+            pieces.append(dataclasses.replace(last, end_yaw=np.nan if yaw_end is None else float(yaw_end)))
             current = end
     return pieces
 
@@ -291,7 +297,7 @@ def guide_path(world: PlanningMap, piece: Piece, robot: RobotConfig) -> tuple[Fl
             if xy is None:  # only a tight passage: plan it at the bare radius
                 xy = ground_path(world, a, b, robot.radius)
             if xy is None:
-                raise piece.blocked(f"no traversable ground path from {_fmt(a[:2])} to {_fmt(b[:2])}")
+                raise piece.blocked(explain_ground_block(world, a, b, robot.radius, robot))
             h, _ = world.terrain.height_at(xy)
             leg = np.column_stack([xy, h + robot.ride_height])[1:]
         else:
@@ -300,7 +306,9 @@ def guide_path(world: PlanningMap, piece: Piece, robot: RobotConfig) -> tuple[Fl
             if path is None:  # only a tight passage: plan it at the bare radius
                 path = air_path(world, a, b, robot.radius, min_h, opts.air_search_resolution)
             if path is None:
-                raise piece.blocked(f"no collision-free flight path from {_fmt(a)} to {_fmt(b)}")
+                raise piece.blocked(
+                    explain_air_block(world, a, b, robot.radius, min_h, opts.air_search_resolution)
+                )
             leg = path[1:]
         parts.append(leg)
         ref_vertex.append(sum(len(p) for p in parts) - 1)

@@ -171,20 +171,29 @@ def _morphological_ground(
         ground &= current - opened <= dh
         current, prev_w = opened, w
     raised = surface - current > dh0
-    return ground & ~_stepped_objects(raised, surface, src_xy, res, dh0)
+    return ground & ~_stepped_objects(raised, surface, src_xy, res, dh0, tan_slope, opts.noise)
 
 
 def _stepped_objects(
-    raised: NDArray[np.bool_], surface: FloatArray, src_xy: FloatArray, res: float, dh0: float
+    raised: NDArray[np.bool_],
+    surface: FloatArray,
+    src_xy: FloatArray,
+    res: float,
+    dh0: float,
+    tan_slope: float,
+    noise: float,
 ) -> NDArray[np.bool_]:
-    """Raised cells that belong to objects: segments bounded mostly by steps down.
+    """Cells of objects: smooth segments that rise above the terrain and end in steps down.
 
-    Raised cells are split into segments that join smoothly (4-neighbours without a step between
-    them). A step is a drop of more than ``2·dh0`` that is steeper than ``STEP_ANGLE_DEG`` over
-    the run between the two cells' source points (less one cell, for where in its cell a point
-    lies). A segment is an object when at least ``RIM_STEP_FRACTION`` of its boundary edges are
-    steps down from it: a box, a roof or a canopy, but not a hill, an embankment joined to the
-    terrain at its ends, or a hillside with a house on it (the house is its own segment).
+    The surface is split into segments of 4-neighbours no steeper than the filter's terrain
+    slope between their source points (plus twice the height noise). Between segments, a step
+    is a drop of more than ``2·dh0`` that is steeper than ``STEP_ANGLE_DEG`` over the run
+    between the source points (less one cell, for where in its cell a point lies); other
+    differences (the side of a box seen in one cell, a gap) are neither. A segment is an object
+    when it holds a raised cell and at least ``RIM_STEP_FRACTION`` of its edges to other
+    segments are steps down from it: a box, a roof, a canopy, but not a hill, a terrace reached
+    by a ramp (the ramp joins it to the terrain), or a hillside with a house on it (the house
+    is its own segment). The largest segment is the terrain, never an object.
     """
     nx, ny = raised.shape
     if not raised.any():
@@ -198,28 +207,27 @@ def _stepped_objects(
         lo_sl[axis], hi_sl[axis] = slice(None, -1), slice(1, None)
         lo, hi = tuple(lo_sl), tuple(hi_sl)
         d = surface[hi] - surface[lo]
-        run = np.maximum(np.linalg.norm(src_xy[hi] - src_xy[lo], axis=-1) - res, 0.0)
-        steep = (np.abs(d) > 2 * dh0) & (np.abs(d) > tan_step * run)
-        pairs.append((flat[lo].ravel(), flat[hi].ravel(), d.ravel(), steep.ravel()))
+        dist = np.linalg.norm(src_xy[hi] - src_xy[lo], axis=-1)
+        steep = (np.abs(d) > 2 * dh0) & (np.abs(d) > tan_step * np.maximum(dist - res, 0.0))
+        level = np.abs(d) <= tan_slope * dist + 2 * noise
+        pairs.append((flat[lo].ravel(), flat[hi].ravel(), d.ravel(), steep.ravel(), level.ravel()))
     a = np.concatenate([p[0] for p in pairs])
     b = np.concatenate([p[1] for p in pairs])
     d = np.concatenate([p[2] for p in pairs])
     steep = np.concatenate([p[3] for p in pairs])
-    r = raised.reshape(-1)
-    join = r[a] & r[b] & ~steep
+    join = np.concatenate([p[4] for p in pairs]) & ~steep  # the rest neither joins nor is a step
     graph = coo_matrix((np.ones(int(join.sum())), (a[join], b[join])), shape=(nx * ny, nx * ny))
-    _, label = connected_components(graph, directed=False)
-    # boundary edges of each raised segment, and those that are steps down from it
-    cross = (r[a] | r[b]) & ((label[a] != label[b]) | ~(r[a] & r[b]))
-    a_side = cross & r[a]
-    b_side = cross & r[b]
-    n_seg = int(label.max()) + 1
-    n_edge = np.bincount(label[a[a_side]], minlength=n_seg) + np.bincount(label[b[b_side]], minlength=n_seg)
-    down_a = a_side & steep & (d < 0)  # a is higher than b
-    down_b = b_side & steep & (d > 0)
-    n_down = np.bincount(label[a[down_a]], minlength=n_seg) + np.bincount(label[b[down_b]], minlength=n_seg)
-    obj = (n_edge > 0) & (n_down >= RIM_STEP_FRACTION * n_edge)
-    return (r & obj[label]).reshape(nx, ny)
+    n_seg, label = connected_components(graph, directed=False)
+    cross = label[a] != label[b]
+    ca, cb = label[a[cross]], label[b[cross]]
+    n_edge = np.bincount(ca, minlength=n_seg) + np.bincount(cb, minlength=n_seg)
+    dc, sc = d[cross], steep[cross]
+    n_down = np.bincount(ca[sc & (dc < 0)], minlength=n_seg) + np.bincount(cb[sc & (dc > 0)], minlength=n_seg)
+    has_raised = np.bincount(label[raised.reshape(-1)], minlength=n_seg) > 0
+    size = np.bincount(label, minlength=n_seg)
+    obj = has_raised & (n_edge > 0) & (n_down >= RIM_STEP_FRACTION * n_edge)
+    obj[np.argmax(size)] = False
+    return obj[label].reshape(nx, ny)
 
 
 def _halve(values: FloatArray) -> FloatArray:
@@ -240,9 +248,17 @@ class _Scale:
     block: int
     row: int
 
-    def at(self, fine_i: NDArray[np.int64], fine_j: NDArray[np.int64]) -> NDArray[np.int64]:
-        """Flat block index of fine cells (i, j)."""
-        return (fine_i // self.block) * self.row + fine_j // self.block
+    def sample(self, fine_i: NDArray[np.int64], fine_j: NDArray[np.int64]) -> list[FloatArray]:
+        """The filtered moments at fine cells (i, j): bilinear between block centres, so the
+        Gaussian is (nearly) centred on each fine cell, not on its block."""
+        if self.block == 1:
+            flat = fine_i * self.row + fine_j
+            return [m[flat] for m in self.moments]
+        coords = np.stack([(fine_i + 0.5) / self.block - 0.5, (fine_j + 0.5) / self.block - 0.5])
+        shape = (len(self.moments[0]) // self.row, self.row)
+        return [
+            ndimage.map_coordinates(m.reshape(shape), coords, order=1, mode="nearest") for m in self.moments
+        ]
 
 
 def _scales(base: list[FloatArray], sigma_cells: float, res: float, max_sigma: float) -> Iterator[_Scale]:
@@ -311,7 +327,7 @@ def fit_local_planes(
         if not len(remaining):
             break
         ri, rj = fine_i[remaining], fine_j[remaining]
-        m = [v[scale.at(ri, rj)] for v in scale.moments] if scale.level > 0 else scale.moments
+        m = scale.sample(ri, rj) if scale.level > 0 else scale.moments
         n = m[0]
         s_m = scale.sigma_m
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -354,8 +370,7 @@ def local_rms(
     for scale in _scales(base, max(sigma / grid.resolution, 0.5), grid.resolution, max_sigma):
         if not len(remaining):
             break
-        c = scale.at(fine_i[remaining], fine_j[remaining])
-        n, e2 = scale.moments[0][c], scale.moments[1][c]
+        n, e2 = scale.sample(fine_i[remaining], fine_j[remaining])
         ok = n * 2.0 * math.pi * (scale.sigma_m / (grid.resolution * scale.block)) ** 2 >= min_support
         out[remaining[ok]] = np.sqrt(e2[ok] / n[ok])
         remaining = remaining[~ok]
@@ -383,9 +398,9 @@ def classify_ground(points: FloatArray, grid: Grid, robot: RobotConfig) -> NDArr
     )
     reference = planes.at_points(points)
     if not planes.fitted.all():  # beyond every fit: the nearest ground cell's lowest point
+        flat = grid.index(points) @ np.array([grid.shape[1], 1])
         filled = _nearest_fill(np.where(ground_cells, lowest, np.nan), ground_cells)
-        nearest = filled.reshape(-1)[grid.index(points) @ np.array([grid.shape[1], 1])]
-        reference = np.where(np.isnan(reference), nearest, reference)
+        reference = np.where(np.isnan(reference), filled.reshape(-1)[flat], reference)
     return points[:, 2] - reference <= _ground_tolerance(robot)
 
 

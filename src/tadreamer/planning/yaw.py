@@ -64,12 +64,17 @@ def air_yaw(
 ) -> FloatArray:
     """Smooth yaw (m,) through anchors (PCHIP on unwrapped angles), then rate-limited.
 
-    The first anchor is the current yaw at the piece start; the last, the required yaw at its end.
-    Anchors with NaN yaw are skipped. Shape-preserving interpolation never overshoots an anchor.
+    The first anchor is the current yaw at the piece start; the last, the required yaw at its
+    end. Anchors with NaN yaw are skipped. Shape-preserving interpolation never overshoots an
+    anchor. When the last anchor is given, the profile is first kept inside the funnel of yaws
+    from which it is still reachable at ``rate_max`` (|y(t) − y_end| <= ω_max·(T − t)), so the
+    forward rate limit ends on it whenever |y_start − y_end| <= ω_max·T; otherwise it ends as
+    close as the rate allows (the caller turns the rest in place).
     """
     t = np.asarray(times, dtype=np.float64)
     at = np.asarray(anchor_times, dtype=np.float64)
     ay = np.asarray(anchor_yaws, dtype=np.float64)
+    end_given = len(ay) > 1 and np.isfinite(ay[-1])
     ok = np.isfinite(ay)
     at, ay = at[ok], ay[ok]
     order = np.argsort(at, kind="stable")
@@ -80,6 +85,10 @@ def air_yaw(
     if len(at) == 1:
         return np.full(len(t), ay[0])
     prof = PchipInterpolator(at, ay, extrapolate=False)(np.clip(t, at[0], at[-1]))
+    if end_given:
+        reach = rate_max * np.maximum(at[-1] - t, 0.0)
+        prof = np.clip(prof, ay[-1] - reach, ay[-1] + reach)
+        prof[t <= at[0]] = ay[0]  # it starts where it is, even outside the funnel
     return rate_limit(t, prof, rate_max)
 
 
