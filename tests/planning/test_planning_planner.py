@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from tadreamer.errors import ValidationError
-from tadreamer.planning import PlanningInfeasibleError, RobotConfig, plan
+from tadreamer.planning import PlanningInfeasibleError, RobotConfig, build_map, plan
+from tadreamer.planning.planner import planar_curvature
+from tadreamer.planning.worlds import boxes_world
 from tadreamer.types import Event, Mode, Waypoints
 
 
@@ -86,7 +89,8 @@ def test_ground_only_mission_across_the_wall_is_infeasible(wall_map):
     pos = np.array([[1.5, 2.0, 0.0], [3.5, 3.0, 0.0], [8.5, 5.0, 0.0]])
     wps = Waypoints.from_arrays("world", [0, 1, 2], pos, modes=["ground"] * 3)
     with pytest.raises(
-        PlanningInfeasibleError, match=r"segment 0 \(ground, waypoints 0→2\) is blocked: no traversable"
+        PlanningInfeasibleError,
+        match=r"segment 0 \(ground, waypoints 0→2\) is blocked: no traversable ground path",
     ):
         plan(wall_map, wps)
 
@@ -106,3 +110,54 @@ def test_ground_waypoint_inside_an_obstacle_is_snapped(wall_map, wall_world):
     res = plan(wall_map, wps, robot)
     assert res.waypoints[1].moved > 0.1
     assert wall_world.clearance(res.trajectory.position).min() >= robot.radius
+
+
+def test_curvature_is_a_hard_limit_a_u_turn_too_tight_stops_and_turns_in_place():
+    # a wall splits a 10 × 4 m floor; going round its end needs a turn radius of ~0.5 m, but
+    # κ_max = 0.5 (radius 2 m): no smooth curve fits, so the robot stops at corners of the guide
+    world = boxes_world([[-0.5, 1.9, -0.3, 8.0, 2.1, 1.0]], (10.0, 4.0))
+    robot = dataclasses.replace(
+        RobotConfig(), ground=dataclasses.replace(RobotConfig().ground, max_curvature=0.5)
+    )
+    result = plan(
+        build_map(world.cloud, robot), Waypoints.from_arrays("world", [0, 1], [[1, 1, 0], [1, 3, 0]]), robot
+    )
+    assert len(result.pieces) > 1 and any("turns in place" in w for w in result.warnings)
+    traj = result.trajectory
+    V, A = traj.velocity, traj.acceleration
+    assert np.max(planar_curvature(V, A, robot.planner.moving_speed)) <= robot.ground.max_curvature * 1.001
+    assert result.metrics["max_ground_curvature_inv_m"] <= robot.ground.max_curvature * 1.001
+    assert result.metrics["max_side_slip_deg"] <= 5.0
+    assert world.clearance(traj.position).min() >= robot.radius
+    assert np.linalg.norm(traj.position[-1, :2] - [1, 3]) < 0.05
+
+
+def test_yaw_meets_the_ground_heading_even_when_the_flight_is_too_short_to_turn(wall_map):
+    # land, then roll back towards −x: a 150° turn that a 0.1 rad/s yaw limit cannot make in
+    # the air, so the robot finishes it hovering above the landing cell, then descends
+    pos = np.array([[1.5, 2.0, 0.2], [3.5, 3.0, 0.2], [6.0, 4.0, 2.6], [8.5, 5.0, 0.2], [7.5, 6.5, 0.2]])
+    modes = ["ground", "ground", "air", "ground", "ground"]
+    wps = Waypoints.from_arrays("world", np.arange(5.0), pos, yaws=[0.3, *[np.nan] * 3, -2.0], modes=modes)
+    slow = dataclasses.replace(RobotConfig(), air=dataclasses.replace(RobotConfig().air, max_yaw_rate=0.1))
+    for robot in (RobotConfig(), slow):
+        traj = plan(wall_map, wps, robot).trajectory
+        k = traj.events.index(Event.LAND)
+        after = next(i for i in range(k, len(traj)) if np.hypot(*traj.velocity[i, :2]) > 0.1)
+        heading = math.atan2(traj.velocity[after, 1], traj.velocity[after, 0])
+        assert abs(math.remainder(traj.yaw[k] - heading, 2 * math.pi)) < math.radians(3)
+        air = np.array([m is Mode.AIR for m in traj.modes])
+        rate = np.abs(np.diff(np.unwrap(traj.yaw)) / np.diff(traj.t))
+        assert rate[air[:-1]].max() <= robot.air.max_yaw_rate * 1.01
+        assert math.remainder(traj.yaw[-1] + 2.0, 2 * math.pi) == pytest.approx(
+            0.0, abs=1e-6
+        )  # faces its yaw
+        assert np.all(np.diff(traj.t) > 0)
+
+
+def test_a_blocked_leg_says_what_closes_it_off(wall_map):
+    pos = np.array([[1.5, 2.0, 0.0], [8.5, 5.0, 0.0]])
+    with pytest.raises(PlanningInfeasibleError) as info:
+        plan(wall_map, Waypoints.from_arrays("world", [0, 1], pos))
+    msg = str(info.value)
+    assert "obstacles in the body's height band" in msg and "m² the robot can reach" in msg
+    assert "no closer than" in msg

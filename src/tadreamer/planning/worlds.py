@@ -15,7 +15,7 @@ import numpy as np
 from tadreamer.frames import FloatArray, Frame
 from tadreamer.types import PointCloud
 
-__all__ = ["BoxWorld", "box_world", "floor_height"]
+__all__ = ["BoxWorld", "box_world", "boxes_world", "floor_height"]
 
 
 def floor_height(xy: FloatArray, amplitude: float) -> FloatArray:
@@ -96,6 +96,21 @@ def box_world(
         boxes.append([x0, y0, base, x0 + w, y0 + d, base + 0.3 + h])
     if wall_x is not None:
         boxes.append([wall_x - 0.15, -0.5, -0.5, wall_x + 0.15, sy + 0.5, wall_height])
+    return boxes_world(boxes, size, floor_amplitude, spacing, rng, wall_x)
+
+
+def boxes_world(
+    boxes: FloatArray | list,
+    size: tuple[float, float],
+    floor_amplitude: float = 0.0,
+    spacing: float = 0.1,
+    rng: np.random.Generator | int = 0,
+    wall_x: float | None = None,
+) -> BoxWorld:
+    """A world with the given ``boxes`` (B, 6) [xmin, ymin, zmin, xmax, ymax, zmax] on the floor
+    over [0, size_x] × [0, size_y]; scanned every ``spacing`` m with 5 mm noise."""
+    rng = np.random.default_rng(rng) if not isinstance(rng, np.random.Generator) else rng
+    sx, sy = size
     box_arr = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
     gx, gy = np.meshgrid(np.arange(0, sx + 1e-9, spacing), np.arange(0, sy + 1e-9, spacing), indexing="ij")
     floor = np.stack([gx.ravel(), gy.ravel()], axis=1)
