@@ -115,12 +115,11 @@ def _cell_lowest(grid: Grid, points: FloatArray) -> tuple[FloatArray, NDArray[np
     """Lowest z per cell (inf where empty), the index of that point (−1), each point's flat cell."""
     idx = grid.index(points)
     flat = idx[:, 0] * grid.shape[1] + idx[:, 1]
-    order = np.lexsort((points[:, 2], flat))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = flat[order[1:]] != flat[order[:-1]]
+    zmin = np.full(grid.shape[0] * grid.shape[1], np.inf)
+    np.minimum.at(zmin, flat, points[:, 2])
+    at_min = np.flatnonzero(points[:, 2] == zmin[flat])
     lowest_idx = np.full(grid.shape[0] * grid.shape[1], -1, dtype=np.int64)
-    lowest_idx[flat[order[first]]] = order[first]
-    zmin = np.where(lowest_idx >= 0, points[np.maximum(lowest_idx, 0), 2], np.inf)
+    lowest_idx[flat[at_min[::-1]]] = at_min[::-1]  # ties: one of the lowest points
     return zmin.reshape(grid.shape), lowest_idx.reshape(grid.shape), flat
 
 
@@ -237,47 +236,57 @@ def _halve(values: FloatArray) -> FloatArray:
     return v[0::2, 0::2] + v[1::2, 0::2] + v[0::2, 1::2] + v[1::2, 1::2]
 
 
-@dataclass(frozen=True)
 class _Scale:
     """One scale of the pyramid: ``level`` (0 = finest σ, k = σ·2^(k/2)), ``sigma_m``, the
-    filtered moments (flattened per block), the block edge in cells and blocks per row."""
+    moment grids of its pyramid level (blocks of ``block`` × ``block`` cells), filtered with
+    a Gaussian of ``s_cells`` blocks on first use."""
 
-    level: int
-    sigma_m: float
-    moments: list[FloatArray]
-    block: int
-    row: int
+    def __init__(self, level: int, sigma_m: float, base: list[FloatArray], block: int, s_cells: float):
+        self.level, self.sigma_m, self.block, self.s_cells = level, sigma_m, block, s_cells
+        self._base = base
+        self._filtered: dict[int, FloatArray] = {}
 
-    def sample(self, fine_i: NDArray[np.int64], fine_j: NDArray[np.int64]) -> list[FloatArray]:
-        """The filtered moments at fine cells (i, j): bilinear between block centres, so the
+    def moment(self, k: int) -> FloatArray:
+        if k not in self._filtered:
+            self._filtered[k] = ndimage.gaussian_filter(
+                self._base[k], self.s_cells, mode="constant", truncate=3.0
+            )
+        return self._filtered[k]
+
+    @property
+    def support_scale(self) -> float:
+        """Cells (of the block grid) a Gaussian-weighted count covers: 2π s²."""
+        return 2.0 * math.pi * self.s_cells**2
+
+    def sample(
+        self, which: list[int], fine_i: NDArray[np.int64], fine_j: NDArray[np.int64]
+    ) -> list[FloatArray]:
+        """Moments ``which`` at fine cells (i, j): bilinear between block centres, so the
         Gaussian is (nearly) centred on each fine cell, not on its block."""
         if self.block == 1:
-            flat = fine_i * self.row + fine_j
-            return [m[flat] for m in self.moments]
+            if len(fine_i) == self.moment(0).size:  # every cell, in order: no gather
+                return [self.moment(k).reshape(-1) for k in which]
+            return [self.moment(k)[fine_i, fine_j] for k in which]
         coords = np.stack([(fine_i + 0.5) / self.block - 0.5, (fine_j + 0.5) / self.block - 0.5])
-        shape = (len(self.moments[0]) // self.row, self.row)
-        return [
-            ndimage.map_coordinates(m.reshape(shape), coords, order=1, mode="nearest") for m in self.moments
-        ]
+        return [ndimage.map_coordinates(self.moment(k), coords, order=1, mode="nearest") for k in which]
 
 
 def _scales(base: list[FloatArray], sigma_cells: float, res: float, max_sigma: float) -> Iterator[_Scale]:
-    """Gaussian-filtered moment grids at σ = σ₀·2^(k/2) (σ₀ = ``sigma_cells`` cells), up to
-    ``max_sigma`` m (always at least the finest). Whole octaves sum the moments over 2 × 2
-    blocks (a pyramid); half octaves filter the same blocks with σ·√2."""
+    """Moment grids at σ = σ₀·2^(k/2) (σ₀ = ``sigma_cells`` cells), up to ``max_sigma`` m
+    (always at least the finest). Scale 2p uses pyramid level p (moments summed over 2^p × 2^p
+    blocks) with σ₀ in blocks; scale 2p + 1 uses level p + 1 with σ₀/√2 blocks."""
+    levels = [base]
     k = 0
     while True:
         octave, half = divmod(k, 2)
-        s_cells = sigma_cells * (math.sqrt(2.0) if half else 1.0)
-        s_m = s_cells * res * 2**octave
+        s_m = sigma_cells * res * 2**octave * (math.sqrt(2.0) if half else 1.0)
         if k > 0 and s_m > max_sigma * (1 + 1e-9):
             return
-        if k > 0 and not half:
-            base = [_halve(b) for b in base]
-        moments = [
-            ndimage.gaussian_filter(b, s_cells, mode="constant", truncate=3.0).reshape(-1) for b in base
-        ]
-        yield _Scale(k, s_m, moments, 2**octave, base[0].shape[1])
+        p = octave + half
+        while len(levels) <= p:
+            levels.append([_halve(b) for b in levels[-1]])
+        s_cells = sigma_cells / math.sqrt(2.0) if half else sigma_cells
+        yield _Scale(k, s_m, levels[p], 2**p, s_cells)
         k += 1
 
 
@@ -327,31 +336,37 @@ def fit_local_planes(
         if not len(remaining):
             break
         ri, rj = fine_i[remaining], fine_j[remaining]
-        m = scale.sample(ri, rj) if scale.level > 0 else scale.moments
-        n = m[0]
+        n, sx, sy = scale.sample([0, 1, 2], ri, rj)
         s_m = scale.sigma_m
         with np.errstate(invalid="ignore", divide="ignore"):
-            inv = 1.0 / np.where(n > 0, n, np.inf)
-            mx, my, mz = m[1] * inv, m[2] * inv, m[3] * inv
-            sxx = m[4] * inv - mx * mx + (0.05 * s_m) ** 2  # ridge: collinear support → a flat plane
-            sxy = m[5] * inv - mx * my
-            syy = m[6] * inv - my * my + (0.05 * s_m) ** 2
-            sxz = m[7] * inv - mx * mz
-            syz = m[8] * inv - my * mz
-            det = sxx * syy - sxy * sxy
-            gx = (syy * sxz - sxy * syz) / det
-            gy = (sxx * syz - sxy * sxz) / det
+            mx, my = sx / n, sy / n
         cx = (ri + 0.5) * res
         cy = (rj + 0.5) * res
         centred = np.hypot(mx - cx, my - cy) <= 0.5 * s_m
-        support = n * 2.0 * math.pi * (s_m / (res * scale.block)) ** 2
-        ok = (support >= min_support) & (observed[remaining] | centred) & np.isfinite(det) & (n > 0)
-        cells = remaining[ok]
+        cand = (n * scale.support_scale >= min_support) & (observed[remaining] | centred) & (n > 0)
+        ri, rj, n, mx, my, cx, cy = ri[cand], rj[cand], n[cand], mx[cand], my[cand], cx[cand], cy[cand]
+        m = scale.sample([3, 4, 5, 6, 7, 8], ri, rj)
+        inv = 1.0 / n
+        mz = m[0] * inv
+        ridge = (0.05 * s_m) ** 2  # collinear support gives a flat, not a wild, plane
+        sxx = m[1] * inv - mx * mx + ridge
+        sxy = m[2] * inv - mx * my
+        syy = m[3] * inv - my * my + ridge
+        sxz = m[4] * inv - mx * mz
+        syz = m[5] * inv - my * mz
+        det = sxx * syy - sxy * sxy
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gx = (syy * sxz - sxy * syz) / det
+            gy = (sxx * syz - sxy * sxz) / det
+        ok = np.isfinite(gx) & np.isfinite(gy)
+        cells = remaining[cand][ok]
         out_h[cells] = (mz + gx * (cx - mx) + gy * (cy - my))[ok] + z_ref
         out_g[cells, 0] = gx[ok]
         out_g[cells, 1] = gy[ok]
         level[cells] = scale.level
-        remaining = remaining[~ok]
+        done = np.zeros(len(remaining), dtype=bool)
+        done[np.flatnonzero(cand)[ok]] = True
+        remaining = remaining[~done]
     return result()
 
 
@@ -370,8 +385,8 @@ def local_rms(
     for scale in _scales(base, max(sigma / grid.resolution, 0.5), grid.resolution, max_sigma):
         if not len(remaining):
             break
-        n, e2 = scale.sample(fine_i[remaining], fine_j[remaining])
-        ok = n * 2.0 * math.pi * (scale.sigma_m / (grid.resolution * scale.block)) ** 2 >= min_support
+        n, e2 = scale.sample([0, 1], fine_i[remaining], fine_j[remaining])
+        ok = n * scale.support_scale >= min_support
         out[remaining[ok]] = np.sqrt(e2[ok] / n[ok])
         remaining = remaining[~ok]
     return out.reshape(grid.shape)
@@ -393,11 +408,14 @@ def classify_ground(points: FloatArray, grid: Grid, robot: RobotConfig) -> NDArr
         ground_cells = observed
     seeds = points[lowest_idx[ground_cells]]
     opts = robot.planner.terrain
-    planes = fit_local_planes(
-        seeds, grid, _finest_sigma(grid, robot), max(opts.max_gap, 2 * grid.resolution), 3.0
-    )
+    planes_grid_fine = grid
+    sigma = _finest_sigma(grid, robot)
+    if sigma >= 1.5 * grid.resolution - 1e-9:  # fine cells: fit the reference on cells twice as large
+        grid = Grid(grid.origin, 2 * grid.resolution, tuple(-(-n // 2) for n in grid.shape))
+    planes = fit_local_planes(seeds, grid, sigma, max(opts.max_gap, 2 * grid.resolution), 3.0)
     reference = planes.at_points(points)
     if not planes.fitted.all():  # beyond every fit: the nearest ground cell's lowest point
+        grid = planes_grid_fine
         flat = grid.index(points) @ np.array([grid.shape[1], 1])
         filled = _nearest_fill(np.where(ground_cells, lowest, np.nan), ground_cells)
         reference = np.where(np.isnan(reference), filled.reshape(-1)[flat], reference)
