@@ -1,10 +1,11 @@
-"""L-BFGS over the free control points of one mode-tagged B-spline piece.
+"""Preconditioned L-BFGS over the free control points of one mode-tagged B-spline piece.
 
 The first and last three control points are fixed (rest at the piece's ends); the others move.
-Costs are evaluated at fixed parameters, so every term is a matrix product plus a pointwise
-function and the objective's gradient is exact. BLAS runs single-threaded (the planner wraps
-the solve in ``threadpoolctl.threadpool_limits(1)``): for these small dense products threading
-only adds overhead.
+Costs are evaluated at fixed parameters, so every term is a matrix product (sparse for long
+pieces) plus a pointwise function and the objective's gradient is exact. The solve runs in
+variables scaled by the Cholesky factor of the quadratic terms' Hessian (see
+:func:`optimize_piece`). BLAS runs single-threaded (the planner wraps the solve in
+``threadpoolctl.threadpool_limits(1)``): for these small products threading only adds overhead.
 """
 
 from __future__ import annotations

@@ -2,7 +2,9 @@
 
 Steps: 1. build (or reuse) the map; 2. prepare waypoints and split the mission into pieces;
 3. per rolling/flying piece: guide path (straight legs, searched where they collide), B-spline
-optimisation with L-BFGS, time re-allocation, collision check; take-off and landing are
+optimisation with preconditioned L-BFGS, time re-allocation, hard checks (collision, and
+κ <= κ_max on the ground); a piece that fails them is split at a guide corner, where the robot
+stops and turns in place, down to straight legs that always pass; take-off and landing are
 vertical minimum-jerk moves; 4. yaw and sampling every ``sample_dt``; 5. metrics.
 """
 
