@@ -28,8 +28,13 @@ def test_option_defaults_are_pinned():
     assert o.search_range == (0.1, 10.0) and (o.search_grid, o.search_levels) == (9, 3)
     assert (o.icp_points, o.tree_points, o.icp_rounds, o.anderson_depth) == (3000, 12000, 2, 5)
     assert (o.trim_forward, o.trim_backward) == (0.6, 0.8)
-    assert (o.range_margin, o.range_margin_m, o.window_dilation, o.ray_resolution_deg) == (0.0, 0.0, 2, 1.0)
+    assert (o.range_margin, o.range_margin_m, o.window_dilation, o.ray_resolution_deg) == (0.0, 0.0, 1, 1.0)
+    assert (o.search_points, o.stage1_basins) == (500, 1)
+    assert (o.levelling, o.level_max_deg, o.level_min_deg, o.level_turns_deg) == (True, 40.0, 0.5, (0.0,))
     assert (o.hypothesis_grid, o.hypothesis_range, o.hypothesis_iterations) == (5, 1.5, 6)
+    assert (o.hypothesis_points, o.hypothesis_keep, o.alternative_grid) == (300, 3, 3)
+    assert (o.screen_points, o.screen_iterations) == (500, 10)
+    assert (o.pose_prior, o.rotation_prior) == (0.0, 0.0)
     assert (o.observability_ratio, o.stage1_observability_ratio) == (0.15, 0.05)
     assert o.max_imagined_points == 60000 and o.criteria == ConvergenceCriteria() and o.seed == 0
     assert o.to_dict()["criteria"]["max_iterations"] == 60
@@ -90,7 +95,7 @@ def test_callback_sees_every_stage():
     case = make_case(4, n_imagined=6000, n_measured=3000, max_rotation_deg=0, max_translation=0)
     stages = set()
     calibrate(case.imagined, case.measured, case.image_hfov, callback=lambda it: stages.add(it.stage))
-    assert {"stage1", "stage2-warmup", "stage2"} <= stages
+    assert {"stage1", "stage2-hypotheses", "stage2-screen-warmup", "stage2-screen", "stage2"} <= stages
 
 
 def _one_way_scale_icp(imagined, measured, kappa, start, iterations=60):

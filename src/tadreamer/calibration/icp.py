@@ -5,7 +5,8 @@ starts from (see :mod:`tadreamer.calibration.correspondences`) and keeps those s
 alternates fresh nearest-neighbour pairs with an estimator step, accelerated by safeguarded
 Anderson extrapolation. Within a round the trimmed objective never increases: new pairs are at
 least as close as the old ones, an estimator step never worsens the objective on fixed pairs,
-and an extrapolated step is only taken when it does not increase the objective.
+and an extrapolated step is only taken when it does not increase the objective. The objective
+is the trimmed data term plus the estimator's prior penalty (zero for estimators without one).
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ class IcpIteration:
     """What the per-iteration callback receives.
 
     ``stage``: "stage1", "stage2", "isotropic"…; ``round`` and ``iteration`` count from 0
-    (iteration 0 is the round's starting transform); ``objective`` (m²) and ``rmse`` (m) are the
-    trimmed figures at ``transform`` with fresh pairs; ``pairs``: kept forward + backward pairs.
+    (iteration 0 is the round's starting transform); ``objective`` (m²) is what the round
+    minimises at ``transform`` with fresh pairs (trimmed data term + prior penalty), ``rmse`` (m)
+    the trimmed RMS distance of those pairs alone; ``pairs``: kept forward + backward pairs.
     """
 
     stage: str
@@ -49,13 +51,18 @@ IterationCallback = Callable[[IcpIteration], None]
 
 @dataclass(frozen=True, eq=False)
 class IcpResult:
-    """Final transform, its last pairs, total estimator updates, and whether the last round converged."""
+    """Final transform, its last pairs, total estimator updates, whether the last round converged,
+    every objective the rounds went through, and the final objective (data + prior, m²)."""
 
     transform: ScaledTransform
     pairs: PairSet
     iterations: int
     converged: bool
     objectives: tuple[float, ...]
+
+    @property
+    def objective(self) -> float:
+        return self.objectives[-1]
 
 
 def run_icp(
@@ -118,9 +125,9 @@ def _round(
     increases, and ``depth=0`` is plain ICP.
     """
     pairs = finder.find(transform)
-    objective = pairs.objective
+    objective = pairs.objective + estimator.penalty(transform)
     history = [objective]
-    _notify(callback, stage, round_index, 0, pairs, transform)
+    _notify(callback, stage, round_index, 0, pairs, transform, objective)
     xs: list[FloatArray] = []
     gs: list[FloatArray] = []
     updates = 0
@@ -137,7 +144,8 @@ def _round(
             accelerated = _transform(_anderson(xs, gs), extent)
             if accelerated is not None and _within(accelerated, estimator):
                 trial = finder.find(accelerated)
-                if trial.objective <= objective and len(trial.weights) >= 3:
+                trial_objective = trial.objective + estimator.penalty(accelerated)
+                if trial_objective <= objective and len(trial.weights) >= 3:
                     candidate, candidate_pairs = accelerated, trial
         if candidate_pairs is None:
             candidate_pairs = finder.find(plain)
@@ -145,10 +153,11 @@ def _round(
                 xs, gs = [x], [g]
         step = candidate.change_from(transform, extent)
         previous = objective
-        transform, pairs, objective = candidate, candidate_pairs, candidate_pairs.objective
+        transform, pairs = candidate, candidate_pairs
+        objective = pairs.objective + estimator.penalty(transform)
         updates += 1
         history.append(objective)
-        _notify(callback, stage, round_index, updates, pairs, transform)
+        _notify(callback, stage, round_index, updates, pairs, transform, objective)
         if previous - objective <= criteria.relative_objective * previous or step < criteria.parameter_change:
             return transform, pairs, updates, True, history
 
@@ -160,13 +169,11 @@ def _notify(
     iteration: int,
     pairs: PairSet,
     transform: ScaledTransform,
+    objective: float,
 ) -> None:
     if callback is not None:
-        objective = pairs.objective
         callback(
-            IcpIteration(
-                stage, round_index, iteration, objective, math.sqrt(objective), transform, len(pairs.weights)
-            )
+            IcpIteration(stage, round_index, iteration, objective, pairs.rmse, transform, len(pairs.weights))
         )
 
 

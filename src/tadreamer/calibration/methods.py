@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,11 +25,14 @@ class Ours:
     summary: str = "stage 1 (FoV κ + scale-only ICP) then stage 2 (per-axis scale + R, t ICP)"
 
     def solve(self, problem: CalibrationProblem, callback: IterationCallback | None) -> MethodOutcome:
-        s1 = run_stage1(problem, callback)
-        s2 = run_stage2(problem, s1.transform, callback)
+        s1 = run_stage1(problem, callback, final=False)
+        s2 = run_stage2(problem, [s1.transform, *s1.alternatives], callback)
+        stage1 = s1.result
+        if s2.initial is not s1.transform:  # stage 2 won from an alternative stage-1 basin
+            stage1 = dataclasses.replace(stage1, scale=s2.initial.scale, rotation=s2.initial.rotation)
         return MethodOutcome(
             s2.transform,
-            s1.result,
+            stage1,
             s2.stage2_scale,
             s1.iterations + s2.iterations,
             s2.converged,

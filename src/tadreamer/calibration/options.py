@@ -88,19 +88,30 @@ class CalibrationOptions:
     search_range: tuple[float, float] = (0.1, 10.0)
     search_grid: int = 9
     search_levels: int = 3
-    search_points: int = 1000
+    search_points: int = 500
+    stage1_basins: int = 1
+    levelling: bool = True
+    level_max_deg: float = 40.0
+    level_min_deg: float = 0.5
+    level_turns_deg: tuple[float, ...] = (0.0,)
     icp_points: int = 3000
     tree_points: int = 12000
     icp_rounds: int = 2
     hypothesis_grid: int = 5
     hypothesis_range: float = 1.5
-    hypothesis_points: int = 500
+    hypothesis_points: int = 300
     hypothesis_iterations: int = 6
+    hypothesis_keep: int = 3
+    alternative_grid: int = 3
+    screen_points: int = 500
+    screen_iterations: int = 10
+    pose_prior: float = 0.0
+    rotation_prior: float = 0.0
     anderson_depth: int = 5
     trim_forward: float = 0.6
     trim_backward: float = 0.8
     ray_resolution_deg: float = 1.0
-    window_dilation: int = 2
+    window_dilation: int = 1
     range_margin: float = 0.0
     range_margin_m: float = 0.0
     coverage_percentile: float = 1.0
@@ -129,12 +140,17 @@ class CalibrationOptions:
             "search_grid": 3,
             "search_levels": 1,
             "search_points": 10,
+            "stage1_basins": 1,
             "icp_points": 10,
             "tree_points": 10,
             "icp_rounds": 1,
             "hypothesis_grid": 1,
             "hypothesis_points": 10,
             "hypothesis_iterations": 1,
+            "hypothesis_keep": 1,
+            "alternative_grid": 1,
+            "screen_points": 10,
+            "screen_iterations": 1,
             "anderson_depth": 0,
             "window_dilation": 0,
             "min_points": 1,
@@ -171,6 +187,10 @@ class CalibrationOptions:
                 "plausible_translation must be > 0 and plausible_rotation_deg in (0, 180], but got "
                 f"{self.plausible_translation!r} and {self.plausible_rotation_deg!r}"
             )
+        for name in ("pose_prior", "rotation_prior"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValidationError(f"{name} must be finite and >= 0, but got {value!r}")
         for name in ("observability_ratio", "stage1_observability_ratio"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValidationError(f"{name} must be in [0, 1), but got {getattr(self, name)!r}")

@@ -2,22 +2,30 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-from tadreamer.calibration.correspondences import MeasuredCloud, PairSet, subsample
+from tadreamer.calibration.correspondences import CorrespondenceFinder, MeasuredCloud, PairSet, subsample
 from tadreamer.calibration.icp import IterationCallback
 from tadreamer.calibration.options import CalibrationOptions
 from tadreamer.calibration.result import Stage1Result
 from tadreamer.calibration.transform import ScaledTransform
 from tadreamer.frames import FloatArray
 
-__all__ = ["CalibrationMethod", "CalibrationProblem", "MethodOutcome", "axis_spread_warning"]
+__all__ = [
+    "CalibrationMethod",
+    "CalibrationProblem",
+    "MethodOutcome",
+    "axis_spread_warning",
+    "screening_options",
+]
 
 AXES = "xyz"
+_EVALUATION_SEED_OFFSET = 104729
 
 
 @dataclass(eq=False)
@@ -42,6 +50,16 @@ class CalibrationProblem:
         idx = subsample(np.arange(len(self.measured)), self.options.icp_points, self.rng)
         self.backward_targets = self.measured.points[idx]
         self._order: np.ndarray | None = None
+
+    def evaluate(self, transform: ScaledTransform, penalty: float = 0.0) -> float:
+        """Trimmed objective (m², plus ``penalty``) of ``transform`` on sets drawn from one fixed
+        seed, so that candidate maps from different starts are compared on equal terms."""
+        rng = np.random.default_rng(self.options.seed + _EVALUATION_SEED_OFFSET)
+        finder = CorrespondenceFinder.for_round(
+            self.imagined, transform, self.measured, self.options, rng, self.backward_targets
+        )
+        pairs = finder.find(transform)
+        return pairs.objective + penalty if len(pairs.weights) else math.inf
 
     def imagined_sample(self, count: int) -> FloatArray:
         """The first ``count`` imagined points of one seeded random order (the same for every caller)."""
@@ -79,6 +97,16 @@ class CalibrationMethod(Protocol):
     summary: str
 
     def solve(self, problem: CalibrationProblem, callback: IterationCallback | None) -> MethodOutcome: ...
+
+
+def screening_options(options: CalibrationOptions) -> CalibrationOptions:
+    """``options`` for quick looks: ``screen_points`` per direction, at most ``screen_iterations``."""
+    return dataclasses.replace(
+        options,
+        icp_points=options.screen_points,
+        tree_points=4 * options.screen_points,
+        criteria=dataclasses.replace(options.criteria, max_iterations=options.screen_iterations),
+    )
 
 
 def axis_spread_warning(

@@ -27,7 +27,10 @@ class Stage1Result:
     was given), "measured-coverage" (Θ from the measured cloud's azimuth percentiles),
     "unity-fallback" (neither usable, κ = 1), or "not-used" (methods without stage 1);
     ``theta`` (rad, NaN when unused) the Θ behind κ; ``scale`` (3,) S0; ``search_scale`` (3,)
-    the best scale of the global search that started stage 1's ICP.
+    the best scale of the global search that started stage 1's ICP; ``rotation`` (3, 3) the fixed
+    orientation stage 1 fitted S0 under: the identity (the paper's assumption) unless the
+    clouds' dominant planes showed a tilt that explains them better (see
+    :mod:`tadreamer.calibration.levelling`).
     """
 
     kappa: float
@@ -35,12 +38,16 @@ class Stage1Result:
     scale: FloatArray
     theta: float = math.nan
     search_scale: FloatArray = field(default_factory=lambda: np.ones(3))
+    rotation: FloatArray = field(default_factory=lambda: np.eye(3))
 
     def __post_init__(self) -> None:
         for name in ("scale", "search_scale"):
             arr = np.asarray(getattr(self, name), dtype=np.float64).reshape(3)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        R = np.asarray(self.rotation, dtype=np.float64).reshape(3, 3).copy()
+        R.setflags(write=False)
+        object.__setattr__(self, "rotation", R)
 
     @classmethod
     def unused(cls) -> Stage1Result:
@@ -53,6 +60,7 @@ class Stage1Result:
             "scale": [float(v) for v in self.scale],
             "theta_deg": None if math.isnan(self.theta) else math.degrees(self.theta),
             "search_scale": [float(v) for v in self.search_scale],
+            "rotation": [[float(v) for v in row] for row in self.rotation],
         }
 
 
@@ -167,6 +175,7 @@ class Calibration:
                 s1["scale"],
                 math.nan if s1.get("theta_deg") is None else math.radians(float(s1["theta_deg"])),
                 s1.get("search_scale", s1["scale"]),
+                s1.get("rotation", np.eye(3).tolist()),
             )
             return cls(
                 method=str(data["method"]),

@@ -3,8 +3,12 @@
 ICP only finds the basin it starts in, and a median depth ratio is a poor start when the
 imagined cloud reaches far beyond the sensor. So the initial scale is searched on a log grid
 over ``options.search_range``: ``search_grid`` values per free axis, then ``search_levels − 1``
-finer grids centred on the best cell. Candidates are scored by the same trimmed bidirectional
-objective as ICP, on small subsamples, all candidates of a level in one batched KD-tree query.
+finer grids centred on the best cell. With ``basins`` > 1 the best few local minima of the
+coarse grid are each refined the same way: when the imagined cloud is also turned or shifted
+(which this scale-only score cannot model) the deepest minimum is not always the right one.
+A fixed rotation (stage 1's levelling, :mod:`tadreamer.calibration.levelling`) may turn every
+candidate. Candidates are scored by the same trimmed bidirectional objective as ICP, on small
+subsamples, all candidates of a level in one batched KD-tree query.
 The backward distance uses the imagined points nearest to the measured point in the imagined
 cloud's own coordinates; it is exact for isotropic candidates and an upper bound otherwise.
 """
@@ -15,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import minimum_filter
 from scipy.spatial import cKDTree
 
 from tadreamer.calibration.correspondences import MeasuredCloud, subsample
@@ -27,12 +32,14 @@ __all__ = ["ScaleSearch", "search_scale"]
 @dataclass(frozen=True)
 class ScaleSearch:
     """Best scale (3,), its score (m²), how many candidates were scored, and whether the best
-    coarse candidate sat on the edge of the search range (then the true scale may lie outside)."""
+    coarse candidate sat on the edge of the search range (then the true scale may lie outside).
+    ``alternatives``: the refined scales of the next-best coarse local minima, best first."""
 
     scale: FloatArray
     score: float
     evaluations: int
     at_edge: bool
+    alternatives: tuple[FloatArray, ...] = ()
 
 
 def search_scale(
@@ -44,37 +51,73 @@ def search_scale(
     *,
     kappa: float = 1.0,
     isotropic: bool = False,
+    basins: int = 1,
+    rotation: FloatArray | None = None,
 ) -> ScaleSearch:
-    """Search s = (s_h, κ·s_h, s_v) on a 2-D log grid (1-D s·(1, 1, 1) when ``isotropic``)."""
+    """Search s = (s_h, κ·s_h, s_v) on a 2-D log grid (1-D s·(1, 1, 1) when ``isotropic``);
+    candidates map p to R·diag(s)·p with a fixed ``rotation`` R (the identity when None)."""
+    R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
     sample = _imagined_sample(imagined, measured, kappa, options, rng)
     tree_points = sample[: 4 * options.search_points]
     forward = sample[: options.search_points]
     tree = cKDTree(tree_points, balanced_tree=False, compact_nodes=False)
     backward = subsample(np.arange(len(measured_sample)), options.search_points, rng)
     targets = measured_sample[backward]
+    log_lo, log_hi = math.log(options.scale_bounds[0]), math.log(options.scale_bounds[1])
+
+    def score(grid: FloatArray) -> FloatArray:
+        scales = _scales_from_logs(np.clip(grid, log_lo, log_hi), kappa, isotropic)
+        rotations = np.broadcast_to(R, (len(scales), 3, 3))
+        return score_scales(forward, tree, tree_points, targets, scales, measured, options, rotations)
 
     lo, hi = (math.log(v) for v in options.search_range)
     n = options.search_grid
-    centre = np.array([0.5 * (lo + hi)] * (1 if isotropic else 2))
+    dims = 1 if isotropic else 2
     half = 0.5 * (hi - lo)
-    best_log, best_score, evaluations, at_edge = centre, math.inf, 0, False
-    for level in range(options.search_levels):
-        axes = [np.linspace(c - half, c + half, n) for c in centre]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(centre))
-        grid = np.clip(grid, math.log(options.scale_bounds[0]), math.log(options.scale_bounds[1]))
-        scales = _scales_from_logs(grid, kappa, isotropic)
-        scores = score_scales(forward, tree, tree_points, targets, scales, measured, options)
-        evaluations += len(scales)
-        i = int(np.argmin(scores))
-        if scores[i] < best_score:
-            best_log, best_score = grid[i], float(scores[i])
-        if level == 0:
-            at_edge = bool(np.any(np.isclose(np.abs(grid[i] - centre), half)))
-        centre = best_log
-        half = 2.0 * half / (n - 1)
-    return ScaleSearch(
-        _scales_from_logs(best_log[None], kappa, isotropic)[0], best_score, evaluations, at_edge
-    )
+    axes = [np.linspace(lo, hi, n)] * dims
+    coarse = np.clip(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dims), log_lo, log_hi)
+    coarse_scores = score(coarse)
+    evaluations = len(coarse)
+    centre = np.full(dims, 0.5 * (lo + hi))
+    minima = _local_minima(coarse_scores.reshape((n,) * dims))[: max(1, basins)]
+    results: list[tuple[float, FloatArray]] = []
+    at_edge = False
+    for rank, flat in enumerate(minima):
+        best_log, best_score = coarse[flat], float(coarse_scores[flat])
+        if rank == 0:
+            at_edge = bool(np.any(np.isclose(np.abs(best_log - centre), half)))
+        step = 2.0 * half / (n - 1)
+        for _ in range(1, options.search_levels):
+            fine_axes = [np.linspace(c - step, c + step, n) for c in best_log]
+            grid = np.stack(np.meshgrid(*fine_axes, indexing="ij"), axis=-1).reshape(-1, dims)
+            scores = score(grid)
+            evaluations += len(grid)
+            i = int(np.argmin(scores))
+            if scores[i] < best_score:
+                best_log, best_score = np.clip(grid[i], log_lo, log_hi), float(scores[i])
+            step = 2.0 * step / (n - 1)
+        results.append((best_score, best_log))
+    results.sort(key=lambda item: item[0])
+    scales = [_scales_from_logs(log[None], kappa, isotropic)[0] for _, log in results]
+    return ScaleSearch(scales[0], results[0][0], evaluations, at_edge, tuple(scales[1:]))
+
+
+def _local_minima(scores: FloatArray) -> list[int]:
+    """Flat indices of the grid's local minima (each no higher than its 3ⁿ neighbours), best first.
+
+    Ties on a plateau keep only the first cell, so one flat basin yields one minimum."""
+    finite = np.where(np.isfinite(scores), scores, np.inf)
+    is_min = finite <= minimum_filter(finite, size=3, mode="nearest")
+    flat = np.flatnonzero(is_min.reshape(-1) & np.isfinite(finite.reshape(-1)))
+    if len(flat) == 0:
+        return [int(np.argmin(finite))]
+    order = flat[np.argsort(finite.reshape(-1)[flat], kind="stable")]
+    kept: list[int] = []
+    for idx in order:
+        coords = np.array(np.unravel_index(idx, scores.shape))
+        if all(np.max(np.abs(coords - np.array(np.unravel_index(k, scores.shape)))) > 1 for k in kept):
+            kept.append(int(idx))
+    return kept
 
 
 def score_scales(
@@ -85,21 +128,25 @@ def score_scales(
     scales: FloatArray,
     measured: MeasuredCloud,
     options: CalibrationOptions,
+    rotations: FloatArray | None = None,
 ) -> FloatArray:
-    """Trimmed bidirectional objective (m²) of each candidate scale (M, 3) → (M,)."""
+    """Trimmed bidirectional objective (m²) of each candidate scale (M, 3) → (M,), for the maps
+    p → R_m·diag(s_m)·p (``rotations`` (M, 3, 3); the identity when None)."""
     m = len(scales)
+    R = np.broadcast_to(np.eye(3), (m, 3, 3)) if rotations is None else rotations
     # forward: scaled imagined points the sensor could see → nearest measured point
-    mapped = (forward[None, :, :] * scales[:, None, :]).reshape(-1, 3)
+    mapped = np.einsum("mij,mnj->mni", R, forward[None, :, :] * scales[:, None, :]).reshape(-1, 3)
     visible = measured.window.visible(mapped)
     d_f = np.full(len(mapped), np.inf)
     if visible.any():
         d_f[visible], _ = measured.tree.query(mapped[visible], workers=1)
     forward_mse = _trimmed_row_means(d_f.reshape(m, -1) ** 2, options.trim_forward)
     # backward: measured point → nearest imagined point, found in imagined coordinates
-    unscaled = (targets[None, :, :] / scales[:, None, :]).reshape(-1, 3)
+    local = np.einsum("mji,nj->mni", R, targets)  # Rᵀq: distances are the same in the turned frame
+    unscaled = (local / scales[:, None, :]).reshape(-1, 3)
     _, j = tree.query(unscaled, workers=1)
     partner = tree_points[j].reshape(m, -1, 3) * scales[:, None, :]
-    d_b2 = np.sum((partner - targets[None]) ** 2, axis=2)
+    d_b2 = np.sum((partner - local) ** 2, axis=2)
     backward_mse = _trimmed_row_means(d_b2, options.trim_backward)
     return np.where(np.isfinite(forward_mse), 0.5 * (forward_mse + backward_mse), backward_mse)
 

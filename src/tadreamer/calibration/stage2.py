@@ -1,34 +1,62 @@
 """Stage 2: joint refinement of per-axis scales, rotation and translation by trimmed ICP.
 
-Starts from stage 1's S0 (or any initial map). A warm-up round first finds R, t and one common
-factor on S0's axis ratios (a well-conditioned 7-parameter fit that absorbs the rotation and
-translation stage 1 cannot model); then s_x, s_y, s_z move independently within
-``stage2_scale_bounds`` of their start (and within ``scale_bounds``). An axis along which the
-visible imagined points barely spread cannot be told apart from a translation; it keeps its
-starting scale and the result carries a warning.
+Starts from stage 1's S0 (and its alternative starts, if any) or from any initial map.
+Point-to-point ICP has a narrow scale basin, and stage 1's scale is biased when the imagined
+cloud is also turned or shifted, so stage 2 first looks for the basin:
+
+1. *Hypotheses*: from every start S0, a grid of short similarity ICPs (R, t and one common
+   factor) from S0·(c_h, c_h, c_v) on small samples, all ranked by their objective (the first
+   start gets ``hypothesis_grid``², the others ``alternative_grid``²).
+2. *Screening*: the best ``hypothesis_keep`` distinct hypotheses are each refined on small
+   samples (a warm-up round with one common factor on their axis ratios, then free per-axis
+   scales, R and t) and scored on one evaluation sample drawn the same way for every candidate
+   (:meth:`CalibrationProblem.evaluate`); the lowest trimmed objective wins.
+3. *Refinement* of the winner at full size: per-axis scales, R, t by trimmed ICP (alternating
+   weighted Kabsch and per-axis closed-form line fits).
+
+An axis along which the visible imagined points barely spread (``observability_ratio``) cannot
+be told from a translation: it keeps its stage-1 scale, which was fitted with t = 0 as the
+shared first camera demands, and the multi-start (which moves every axis) is skipped.
+Scales stay within ``stage2_scale_bounds`` of the start they came from (and ``scale_bounds``).
+Every ICP here minimises the trimmed data term plus the pose prior of ``options.pose_prior`` and
+``options.rotation_prior`` (:class:`~tadreamer.calibration.estimators.PosePrior`; off by default,
+see docs/calibration.md for why).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from tadreamer.calibration.correspondences import PairSet
-from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator, IsotropicSimilarityEstimator
+from tadreamer.calibration.estimators import (
+    AnisotropicSimilarityEstimator,
+    IsotropicSimilarityEstimator,
+    PosePrior,
+)
 from tadreamer.calibration.icp import IterationCallback, run_icp
-from tadreamer.calibration.problem import CalibrationProblem, axis_spread_warning
+from tadreamer.calibration.options import CalibrationOptions
+from tadreamer.calibration.problem import CalibrationProblem, axis_spread_warning, screening_options
 from tadreamer.calibration.transform import ScaledTransform
 from tadreamer.frames import FloatArray
 
-__all__ = ["Stage2Outcome", "run_stage2"]
+__all__ = ["Stage2Outcome", "pose_prior", "run_stage2"]
+
+#: Two hypotheses whose scales differ by less than this (max |Δ log s|) are the same basin.
+_SAME_BASIN = 0.02
 
 
 @dataclass(frozen=True, eq=False)
 class Stage2Outcome:
+    """The refined map, S1 relative to the start it came from (``initial``), bookkeeping."""
+
     transform: ScaledTransform
+    initial: ScaledTransform  # the stage-2 start (S0) the winning candidate came from
     stage2_scale: FloatArray  # S1 = composite / initial scale
     iterations: int
     converged: bool
@@ -37,29 +65,60 @@ class Stage2Outcome:
     pairs: PairSet
     lower: FloatArray
     upper: FloatArray
+    candidates: int = 1
+
+
+@dataclass(frozen=True, eq=False)
+class _Candidate:
+    transform: ScaledTransform
+    start: int  # index of the stage-2 start it came from
+    objective: float
+
+
+def pose_prior(options: CalibrationOptions, median_range: float) -> PosePrior:
+    """The identity-centred pose prior: ``pose_prior`` on the camera shift, ``rotation_prior`` on
+    the chord of a turn at the measured cloud's median range (see :class:`PosePrior`)."""
+    ell = max(median_range, 1e-3)
+    return PosePrior(options.pose_prior, options.rotation_prior * ell**2)
 
 
 def run_stage2(
-    problem: CalibrationProblem, initial: ScaledTransform, callback: IterationCallback | None = None
+    problem: CalibrationProblem,
+    initial: ScaledTransform | Sequence[ScaledTransform],
+    callback: IterationCallback | None = None,
 ) -> Stage2Outcome:
-    """Refine ``initial`` (its scale is S0) into R, t and S* = S1·S0."""
-    start = time.perf_counter()
+    """Refine ``initial`` (one start or several, best first; their scales are S0) into R, t and
+    S* = S1·S0."""
+    started = time.perf_counter()
     options = problem.options
-    lo_c, hi_c = problem.composite_bounds
-    lo_1, hi_1 = options.stage2_scale_bounds
-    lower = np.maximum(lo_c, initial.scale * lo_1)
-    upper = np.minimum(hi_c, initial.scale * hi_1)
-    mapped = initial.apply(problem.imagined)
+    starts = [initial] if isinstance(initial, ScaledTransform) else list(initial)
+    bounds = [_bounds(problem, s) for s in starts]
+    prior = pose_prior(options, problem.measured.median_range)
+    mapped = starts[0].apply(problem.imagined)
     visible = problem.measured.window.visible(mapped)
     locked, warnings = axis_spread_warning(mapped[visible], options.observability_ratio, about_origin=False)
-    start_map, warm_iterations = initial, 0
-    if not locked.any():  # the multi-start and warm-up would move a locked axis too
-        best = _best_hypothesis(problem, initial, lower, upper)
-        warm = run_icp(
+    iterations = 0
+    if locked.any():
+        winner, warm = _Candidate(starts[0], 0, np.inf), False
+    else:
+        candidates = _hypotheses(problem, starts, bounds, prior, callback)
+        winner, warm = candidates[0], True
+        if len(candidates) > 1:
+            screened = []
+            for c in candidates:
+                refined, used = _refine(problem, c.transform, bounds[c.start], prior, locked, callback)
+                iterations += used
+                score = problem.evaluate(refined, prior.penalty(refined))
+                screened.append(_Candidate(refined, c.start, score))
+            winner, warm = min(screened, key=lambda c: c.objective), False
+    lower, upper = bounds[winner.start]
+    polish_from = winner.transform
+    if warm:
+        warmed = run_icp(
             problem.imagined,
             problem.measured,
-            IsotropicSimilarityEstimator(lower, upper, shape=best.scale),
-            best,
+            IsotropicSimilarityEstimator(lower, upper, shape=polish_from.scale, prior=prior),
+            polish_from,
             options,
             problem.rng,
             problem.backward_targets,
@@ -67,35 +126,87 @@ def run_stage2(
             rounds=1,
             callback=callback,
         )
-        start_map, warm_iterations = warm.transform, warm.iterations
+        polish_from, iterations = warmed.transform, iterations + warmed.iterations
     icp = run_icp(
         problem.imagined,
         problem.measured,
-        AnisotropicSimilarityEstimator(lower, upper, locked),
-        start_map,
+        AnisotropicSimilarityEstimator(lower, upper, locked, prior=prior),
+        polish_from,
         options,
         problem.rng,
         problem.backward_targets,
         stage="stage2",
         callback=callback,
     )
+    start_used = starts[winner.start]
     return Stage2Outcome(
         icp.transform,
-        icp.transform.scale / initial.scale,
-        warm_iterations + icp.iterations,
+        start_used,
+        icp.transform.scale / start_used.scale,
+        iterations + icp.iterations,
         icp.converged,
         tuple(w + " (kept at its stage-1 value)" for w in warnings),
-        time.perf_counter() - start,
+        time.perf_counter() - started,
         icp.pairs,
         lower,
         upper,
     )
 
 
-def _best_hypothesis(
-    problem: CalibrationProblem, initial: ScaledTransform, lower: FloatArray, upper: FloatArray
-) -> ScaledTransform:
-    """Multi-start: short similarity ICPs from S0 · (c_h, c_h, c_v) on small samples; best objective wins.
+def _bounds(problem: CalibrationProblem, start: ScaledTransform) -> tuple[FloatArray, FloatArray]:
+    lo_c, hi_c = problem.composite_bounds
+    lo_1, hi_1 = problem.options.stage2_scale_bounds
+    return np.maximum(lo_c, start.scale * lo_1), np.minimum(hi_c, start.scale * hi_1)
+
+
+def _refine(
+    problem: CalibrationProblem,
+    start: ScaledTransform,
+    bounds: tuple[FloatArray, FloatArray],
+    prior: PosePrior,
+    locked: NDArray[np.bool_],
+    callback: IterationCallback | None,
+) -> tuple[ScaledTransform, int]:
+    """Screening: a warm-up round (one common factor on ``start``'s axis ratios) then one round
+    of free per-axis ICP, on the screening sample sizes."""
+    options = screening_options(problem.options)
+    lower, upper = bounds
+    warm = run_icp(
+        problem.imagined,
+        problem.measured,
+        IsotropicSimilarityEstimator(lower, upper, shape=start.scale, prior=prior),
+        start,
+        options,
+        problem.rng,
+        problem.backward_targets,
+        stage="stage2-screen-warmup",
+        rounds=1,
+        callback=callback,
+    )
+    free = run_icp(
+        problem.imagined,
+        problem.measured,
+        AnisotropicSimilarityEstimator(lower, upper, locked, prior=prior),
+        warm.transform,
+        options,
+        problem.rng,
+        problem.backward_targets,
+        stage="stage2-screen",
+        rounds=1,
+        callback=callback,
+    )
+    return free.transform, warm.iterations + free.iterations
+
+
+def _hypotheses(
+    problem: CalibrationProblem,
+    starts: list[ScaledTransform],
+    bounds: list[tuple[FloatArray, FloatArray]],
+    prior: PosePrior,
+    callback: IterationCallback | None,
+) -> list[_Candidate]:
+    """Multi-start: short similarity ICPs from S0 · (c_h, c_h, c_v) on small samples for every
+    start S0, ranked by objective; the best ``hypothesis_keep`` distinct results.
 
     The scale basin of point-to-point ICP is narrow (about ±10 %), while stage 1's scale-only
     fit is biased when the imagined cloud is also rotated or shifted. Rotation and translation
@@ -104,7 +215,7 @@ def _best_hypothesis(
     options = problem.options
     n = options.hypothesis_grid
     if n <= 1:
-        return initial
+        return [_Candidate(s, i, np.inf) for i, s in enumerate(starts[:1])]
     small = dataclasses.replace(
         options,
         icp_points=options.hypothesis_points,
@@ -113,24 +224,34 @@ def _best_hypothesis(
     )
     targets = problem.backward_targets[: options.hypothesis_points]
     pool = problem.imagined_sample(16 * options.hypothesis_points)
-    factors = np.exp(np.linspace(-np.log(options.hypothesis_range), np.log(options.hypothesis_range), n))
-    best, best_objective = initial, np.inf
-    for c_h in factors:
-        for c_v in factors:
-            scale = np.clip(initial.scale * np.array([c_h, c_h, c_v]), lower, upper)
-            start = ScaledTransform.from_scale(scale)
-            result = run_icp(
-                pool,
-                problem.measured,
-                IsotropicSimilarityEstimator(lower, upper, shape=scale),
-                start,
-                small,
-                problem.rng,
-                targets,
-                stage="stage2-hypotheses",
-                rounds=1,
-            )
-            objective = result.pairs.objective
-            if objective < best_objective:
-                best, best_objective = result.transform, objective
-    return best
+    ranked: list[_Candidate] = []
+    for index, (start, (lower, upper)) in enumerate(zip(starts, bounds, strict=True)):
+        m = n if index == 0 else min(n, options.alternative_grid)  # the runners-up get a coarser grid
+        log_range = np.log(options.hypothesis_range)
+        factors = np.exp(np.linspace(-log_range, log_range, m)) if m > 1 else np.ones(1)
+        for c_h in factors:
+            for c_v in factors:
+                scale = np.clip(start.scale * np.array([c_h, c_h, c_v]), lower, upper)
+                result = run_icp(
+                    pool,
+                    problem.measured,
+                    IsotropicSimilarityEstimator(lower, upper, shape=scale, prior=prior),
+                    ScaledTransform(scale, start.rotation, start.translation),
+                    small,
+                    problem.rng,
+                    targets,
+                    stage="stage2-hypotheses",
+                    rounds=1,
+                    callback=callback,
+                )
+                ranked.append(_Candidate(result.transform, index, result.objective))
+    ranked.sort(key=lambda c: c.objective)
+    kept: list[_Candidate] = []
+    for candidate in ranked:
+        if all(
+            np.max(np.abs(np.log(candidate.transform.scale / k.transform.scale))) > _SAME_BASIN for k in kept
+        ):
+            kept.append(candidate)
+        if len(kept) >= options.hypothesis_keep:
+            break
+    return kept
