@@ -228,3 +228,34 @@ def test_a_far_moved_or_turned_map_is_flagged():
     assert _pose_warnings(moved, 4.0, options)[0].startswith("implausible-pose: the map moves")
     turned = ScaledTransform(np.ones(3), rotation_from_yaw(math.radians(30)), np.zeros(3))
     assert "30.0°" in _pose_warnings(turned, 4.0, options)[0]
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_perfect_imagined_cloud_stays_at_the_identity(seed):
+    """Nothing to correct (the paper's setting with an exact reconstruction): the map stays put."""
+    case = make_case(seed, n_imagined=10000, n_measured=5000, truth=ScaledTransform.identity())
+    cal = calibrate(case.imagined, case.measured, case.image_hfov, camera_hfov=case.camera_hfov)
+    assert np.all(np.abs(cal.scale - 1.0) < 0.015)
+    assert math.degrees(rotation_angle(cal.rotation)) < 0.3
+    assert np.linalg.norm(cal.translation) < 0.04
+    assert cal.warnings == ()
+
+
+def test_a_ground_only_view_recovers_the_vertical_scale():
+    """A low view of nothing but ground fixes where the ground is, s_z·ĥ − t_z, not s_z alone: the
+    vertical scale must come from stage 1 (t = 0), not slide along that valley with t_z."""
+    truth = ScaledTransform.from_scale([1.2, 1.1, 0.8])
+    case = make_case(5, n_imagined=6000, n_measured=3000, flat=True, truth=truth)
+    cal = calibrate(case.imagined, case.measured, case.image_hfov, camera_hfov=case.camera_hfov)
+    assert cal.scale[2] == pytest.approx(0.8, rel=0.01)
+    assert abs(cal.translation[2]) < 0.01
+    assert any(w.startswith("unobservable-axis") and "kept at its stage-1 value" in w for w in cal.warnings)
+
+
+def test_a_former_wrong_basin_case_is_recovered():
+    """Case 37 of the benchmark (9.4° turn): stage 1 without levelling was 2× too large and stage 2
+    settled in a wrong basin (43 % scale error); levelling and the screened multi-start fix it."""
+    case = make_case(37)
+    cal = calibrate(case.imagined, case.measured, case.image_hfov)
+    scale_err, rot_err, trans_err = _errors(cal, case.truth)
+    assert np.all(scale_err < 0.02) and rot_err < 0.5 and trans_err < 0.05

@@ -10,10 +10,12 @@ from tadreamer.calibration.estimators import (
     AnisotropicSimilarityEstimator,
     CoupledScaleEstimator,
     IsotropicSimilarityEstimator,
+    PosePrior,
     weighted_kabsch,
     weighted_objective,
 )
 from tadreamer.calibration.transform import ScaledTransform, rotation_angle
+from tadreamer.errors import ValidationError
 
 LOW, HIGH = np.full(3, 0.01), np.full(3, 100.0)
 
@@ -146,3 +148,74 @@ def test_locked_axis_keeps_its_scale(rng):
         p, truth.apply(p), _uniform(len(p)), start
     )
     assert est.scale[2] == pytest.approx(1.1)
+
+
+priors = st.builds(PosePrior, st.floats(0.0, 5.0), st.floats(0.0, 50.0))
+
+
+@settings(max_examples=40, deadline=None)
+@given(transforms, priors)
+def test_estimators_with_a_pose_prior_never_increase_the_penalised_objective(sample, prior):
+    """With the identity-centred prior the closed forms minimise Σ w‖T(p) − q‖² + prior exactly."""
+    s, rv, t, seed = sample
+    rng = np.random.default_rng(seed)
+    p = _points(rng, 200)
+    truth = ScaledTransform(s, Rotation.from_rotvec(rv).as_matrix(), t)
+    q = truth.apply(p) + rng.normal(0, 0.2, p.shape)
+    w = _uniform(len(p))
+    start = ScaledTransform(rng.uniform(0.5, 2.0, 3), Rotation.random(random_state=seed).as_matrix(), t)
+
+    def total(T):
+        return weighted_objective(T, p, q, w) + prior.penalty(T)
+
+    for estimator in (
+        AnisotropicSimilarityEstimator(LOW, HIGH, prior=prior),
+        IsotropicSimilarityEstimator(0.01, 100.0, prior=prior),
+    ):
+        est = estimator.estimate(p, q, w, start)
+        assert total(est) <= total(start) * (1 + 1e-12)
+        assert estimator.penalty(est) == pytest.approx(prior.penalty(est))
+
+
+@settings(max_examples=25, deadline=None)
+@given(transforms, priors)
+def test_kabsch_with_a_prior_is_the_minimum(sample, prior):
+    """Perturbing the prior-aware Kabsch solution (R, t) never lowers the penalised objective."""
+    s, rv, t, seed = sample
+    rng = np.random.default_rng(seed)
+    p = _points(rng, 150) * s
+    q = p @ Rotation.from_rotvec(rv).as_matrix().T + t + rng.normal(0, 0.3, p.shape)
+    w = _uniform(len(p))
+    R, t_est = weighted_kabsch(p, q, w, prior)
+    best = ScaledTransform(np.ones(3), R, t_est)
+    f = weighted_objective(best, p, q, w) + prior.penalty(best)
+    for k in range(6):
+        step = np.zeros(6)
+        step[k] = 1e-4
+        for sign in (1.0, -1.0):
+            R2 = Rotation.from_rotvec(sign * step[:3]).as_matrix() @ R
+            other = ScaledTransform(np.ones(3), R2, t_est + sign * step[3:])
+            assert weighted_objective(other, p, q, w) + prior.penalty(other) >= f - 1e-12
+
+
+def test_a_strong_translation_prior_keeps_the_camera(rng):
+    """λ_t → ∞ pins t at 0; the scales then come from the uncentred line fits q' ≈ s·p."""
+    p = _points(rng)
+    truth = ScaledTransform([1.2, 0.9, 1.4], np.eye(3), [0.3, -0.2, 0.1])
+    est = AnisotropicSimilarityEstimator(LOW, HIGH, prior=PosePrior(1e9)).estimate(
+        p, truth.apply(p), _uniform(len(p)), ScaledTransform.identity()
+    )
+    assert np.linalg.norm(est.translation) < 1e-6
+    free = AnisotropicSimilarityEstimator(LOW, HIGH).estimate(
+        p, truth.apply(p), _uniform(len(p)), ScaledTransform.identity()
+    )
+    assert np.allclose(free.translation, truth.translation, atol=1e-6)
+    with pytest.raises(ValidationError, match="pose prior weights"):
+        PosePrior(-1.0)
+
+
+def test_pose_prior_penalty_is_the_chord_of_the_turn():
+    turn = ScaledTransform(np.ones(3), Rotation.from_rotvec([0.0, 0.0, 0.1]).as_matrix(), [0.3, 0.0, 0.4])
+    prior = PosePrior.at_range(0.5, 2.0)  # λ on the shift, λ·ℓ² on 3 − tr R
+    chord = 2.0 * 2.0 * np.sin(0.05)  # a point 2 m from the axis moves by this
+    assert prior.penalty(turn) == pytest.approx(0.5 * 0.25 + 0.5 * chord**2)

@@ -8,7 +8,7 @@ from scipy.spatial import cKDTree
 
 from tadreamer.calibration import CalibrationOptions, ConvergenceCriteria, calibrate
 from tadreamer.calibration.correspondences import prepare_measured, trimmed_indices
-from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator, CoupledScaleEstimator
+from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator, CoupledScaleEstimator, PosePrior
 from tadreamer.calibration.icp import run_icp
 from tadreamer.calibration.problem import CalibrationProblem
 from tadreamer.calibration.synthetic import make_case
@@ -61,8 +61,8 @@ def test_trimmed_indices_keep_the_closest():
     assert len(trimmed_indices(d, 1.0)) == 5 and len(trimmed_indices(np.zeros(0), 0.5)) == 0
 
 
-@pytest.mark.parametrize("depth", [0, 5])
-def test_objective_never_increases_within_a_round(depth):
+@pytest.mark.parametrize(("depth", "prior"), [(0, PosePrior()), (5, PosePrior()), (5, PosePrior(0.01, 0.2))])
+def test_objective_never_increases_within_a_round(depth, prior):
     case = make_case(2, n_imagined=6000, n_measured=3000)
     options = dataclasses.replace(CalibrationOptions(), anderson_depth=depth)
     problem = CalibrationProblem(
@@ -73,7 +73,7 @@ def test_objective_never_increases_within_a_round(depth):
     result = run_icp(
         problem.imagined,
         problem.measured,
-        AnisotropicSimilarityEstimator(np.full(3, 0.02), np.full(3, 50.0)),
+        AnisotropicSimilarityEstimator(np.full(3, 0.02), np.full(3, 50.0), prior=prior),
         start,
         options,
         problem.rng,

@@ -120,6 +120,7 @@ class CalibrationOptions:
     min_points: int = 100
     min_overlap: float = 0.3
     observability_ratio: float = 0.15
+    information_ratio: float = 0.015
     stage1_observability_ratio: float = 0.05
     plausible_translation: float = 0.3
     plausible_rotation_deg: float = 20.0
@@ -191,7 +192,7 @@ class CalibrationOptions:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValidationError(f"{name} must be finite and >= 0, but got {value!r}")
-        for name in ("observability_ratio", "stage1_observability_ratio"):
+        for name in ("observability_ratio", "stage1_observability_ratio", "information_ratio"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValidationError(f"{name} must be in [0, 1), but got {getattr(self, name)!r}")
         if not isinstance(self.criteria, ConvergenceCriteria):

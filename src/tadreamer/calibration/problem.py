@@ -51,14 +51,18 @@ class CalibrationProblem:
         self.backward_targets = self.measured.points[idx]
         self._order: np.ndarray | None = None
 
+    def finder(self, transform: ScaledTransform) -> CorrespondenceFinder:
+        """Correspondence sets cropped at ``transform``, drawn from one fixed seed (the same
+        draw for every caller), at the full ICP sizes."""
+        rng = np.random.default_rng(self.options.seed + _EVALUATION_SEED_OFFSET)
+        return CorrespondenceFinder.for_round(
+            self.imagined, transform, self.measured, self.options, rng, self.backward_targets
+        )
+
     def evaluate(self, transform: ScaledTransform, penalty: float = 0.0) -> float:
         """Trimmed objective (m², plus ``penalty``) of ``transform`` on sets drawn from one fixed
         seed, so that candidate maps from different starts are compared on equal terms."""
-        rng = np.random.default_rng(self.options.seed + _EVALUATION_SEED_OFFSET)
-        finder = CorrespondenceFinder.for_round(
-            self.imagined, transform, self.measured, self.options, rng, self.backward_targets
-        )
-        pairs = finder.find(transform)
+        pairs = self.finder(transform).find(transform)
         return pairs.objective + penalty if len(pairs.weights) else math.inf
 
     def imagined_sample(self, count: int) -> FloatArray:

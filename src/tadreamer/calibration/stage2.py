@@ -40,6 +40,7 @@ from tadreamer.calibration.estimators import (
     PosePrior,
 )
 from tadreamer.calibration.icp import IterationCallback, run_icp
+from tadreamer.calibration.observability import pair_information, weak_scale_axes
 from tadreamer.calibration.options import CalibrationOptions
 from tadreamer.calibration.problem import CalibrationProblem, axis_spread_warning, screening_options
 from tadreamer.calibration.transform import ScaledTransform
@@ -97,6 +98,12 @@ def run_stage2(
     mapped = starts[0].apply(problem.imagined)
     visible = problem.measured.window.visible(mapped)
     locked, warnings = axis_spread_warning(mapped[visible], options.observability_ratio, about_origin=False)
+    pairs = problem.finder(starts[0]).find(starts[0])
+    if len(pairs.weights) >= 10:
+        information = pair_information(pairs, starts[0], problem.measured.extent)
+        weak, weak_warnings = weak_scale_axes(information, options.information_ratio)
+        warnings += [w for w, k in zip(weak_warnings, np.flatnonzero(weak), strict=True) if not locked[k]]
+        locked = locked | weak
     iterations = 0
     if locked.any():
         winner, warm = _Candidate(starts[0], 0, np.inf), False
