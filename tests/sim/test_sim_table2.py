@@ -77,4 +77,13 @@ def test_benchmark_end_to_end_on_a_small_scenario():
     assert result.reduction("global-median")[0] > 50.0, result.cells
     ideal = 1.0 / np.asarray(run.effective_scale)
     np.testing.assert_allclose(ours.scale[:2], ideal[:2], rtol=0.05)  # forward and lateral
-    assert result.to_dict()["config"]["distortion"]["fixed"]["focal_error"] == 0.87
+    data = result.to_dict()
+    assert data["config"]["distortion"]["fixed"]["focal_error"] == 0.87
+    # the linear oracle (ground truth, a reference): with only linear errors it inverts them exactly,
+    # so what is left is the ToF noise and the z-buffer, below every method
+    np.testing.assert_allclose(run.oracle_scale, ideal, rtol=1e-6)
+    assert run.oracle_made_m <= min(c.made_m for c in result.cells) + 1e-9
+    assert data["linear_oracle_mean"]["made_m"] == pytest.approx(run.oracle_made_m)
+    # calibrated waypoints (camera centres) land near the true route; raw ones are 40 % too far
+    assert ours.waypoint_error_m < 0.3 * raw.waypoint_error_m and ours.waypoint_dz_m < 0.1
+    assert "linear oracle" in result.to_markdown() and "waypoint error" in result.to_markdown()

@@ -106,6 +106,12 @@ def calibration_command(
             console.print(
                 f"ours vs {m}: mean MADE reduced by {made:.1f}%, mean MARDE by {marde:.1f}% (negative: worse)"
             )
+    made, marde = result.oracle_mean()
+    console.print(
+        f"reference, linear oracle (ground truth, not a method): mean MADE {made:.3f} m, MARDE {marde:.2f}%"
+    )
+    err, dz = result.waypoint_mean("ours")
+    console.print(f"ours: mean waypoint error {err:.3f} m, mean |dz| {dz:.3f} m")
     console.print(f"{result.machine}; {result.seconds:.0f} s")
     if out_json is not None:
         from tadreamer.io.atomic import write_json_atomic

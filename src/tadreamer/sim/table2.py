@@ -12,23 +12,28 @@ Everything is seeded: one :class:`numpy.random.SeedSequence` per run, one child 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import platform
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tadreamer.errors import ValidationError
-from tadreamer.frames import start_to_cam
+from tadreamer.frames import FloatArray, start_to_cam
 from tadreamer.sim.camera import camera_pose
 from tadreamer.sim.distortion import Distortion, DistortionConfig, decompose_linear, fit_linear_map
 from tadreamer.sim.imagination import ImaginationConfig, imagine
 from tadreamer.sim.scenarios import get_scenario, list_scenarios
 from tadreamer.sim.tof import ToFConfig, measure
+from tadreamer.types import Intrinsics
+
+if TYPE_CHECKING:
+    from tadreamer.calibration.transform import ScaledTransform
 
 __all__ = [
     "DEFAULT_METHODS",
@@ -97,6 +102,8 @@ class Table2Cell:
     converged: bool
     warnings: tuple[str, ...]
     seconds: float
+    waypoint_error_m: float = math.nan  # mean ‖calibrated − true camera centre‖ over frames 1…K−1
+    waypoint_dz_m: float = math.nan  # mean |Δz| of the same (flight altitudes)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -110,6 +117,8 @@ class Table2Cell:
             "converged": self.converged,
             "warnings": list(self.warnings),
             "seconds": self.seconds,
+            "waypoint_error_m": _num(self.waypoint_error_m),
+            "waypoint_dz_m": _num(self.waypoint_dz_m),
         }
 
 
@@ -130,9 +139,18 @@ class ScenarioRun:
     effective_scale: tuple[float, float, float]
     distortion: dict[str, Any]
     seconds: float
+    oracle_made_m: float = math.nan
+    oracle_marde_percent: float = math.nan
+    oracle_scale: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
     def to_dict(self) -> dict[str, Any]:
-        return {**self.__dict__, "effective_scale": list(self.effective_scale)}
+        data = {**self.__dict__, "effective_scale": list(self.effective_scale)}
+        data.update(
+            oracle_made_m=_num(self.oracle_made_m),
+            oracle_marde_percent=_num(self.oracle_marde_percent),
+            oracle_scale=list(self.oracle_scale),
+        )
+        return data
 
 
 @dataclass(frozen=True)
@@ -158,6 +176,19 @@ class Table2Result:
         made = [c.made_m for c in cells if math.isfinite(c.made_m)]
         marde = [c.marde_percent for c in cells if math.isfinite(c.marde_percent)]
         return (float(np.mean(made)) if made else math.nan, float(np.mean(marde)) if marde else math.nan)
+
+    def oracle_mean(self) -> tuple[float, float]:
+        """Mean MADE (m) / MARDE (%) of the linear oracle (the reference ceiling, not a method)."""
+        made = [r.oracle_made_m for r in self.runs if math.isfinite(r.oracle_made_m)]
+        marde = [r.oracle_marde_percent for r in self.runs if math.isfinite(r.oracle_marde_percent)]
+        return (float(np.mean(made)) if made else math.nan, float(np.mean(marde)) if marde else math.nan)
+
+    def waypoint_mean(self, method: str) -> tuple[float, float]:
+        """Mean waypoint error and mean |Δz| (m) of a method over the scenarios."""
+        cells = [c for c in self.cells if c.method == method]
+        err = [c.waypoint_error_m for c in cells if math.isfinite(c.waypoint_error_m)]
+        dz = [c.waypoint_dz_m for c in cells if math.isfinite(c.waypoint_dz_m)]
+        return (float(np.mean(err)) if err else math.nan, float(np.mean(dz)) if dz else math.nan)
 
     def reduction(self, versus: str, method: str = "ours") -> tuple[float, float]:
         """Mean-error reduction (%) of ``method`` against ``versus``: 100·(1 − mean_m / mean_v)."""
@@ -201,6 +232,13 @@ class Table2Result:
                 for m in cfg.methods
                 if m != "ours"
             },
+            "linear_oracle_mean": dict(
+                zip(("made_m", "marde_percent"), map(_num, self.oracle_mean()), strict=True)
+            ),
+            "waypoint_mean": {
+                m: dict(zip(("error_m", "dz_m"), map(_num, self.waypoint_mean(m)), strict=True))
+                for m in cfg.methods
+            },
             "runs": [r.to_dict() for r in self.runs],
         }
 
@@ -221,6 +259,20 @@ class Table2Result:
             if m != "ours":
                 a, b = self.reduction(m)
                 lines.append(f"- vs {PAPER_NAMES.get(m, m)}: {a:.1f}% / {b:.1f}%")
+        oracle = self.oracle_mean()
+        if math.isfinite(oracle[0]):
+            raw = self.mean("raw") if "raw" in methods else (math.nan, math.nan)
+            ceiling = 100.0 * (1.0 - oracle[0] / raw[0]) if raw[0] > 0 else math.nan
+            lines.append(
+                f"- reference, the linear oracle (best R·diag(s)·p + t fitted to ground truth in the ToF "
+                f"view; not a method): mean {_pair(*oracle)}, a {ceiling:.1f}% MADE reduction vs raw"
+            )
+        lines.append("")
+        lines.append("Mean waypoint error / mean |Δz| of the calibrated camera centres (m):")
+        lines.append("")
+        for m in methods:
+            err, dz = self.waypoint_mean(m)
+            lines.append(f"- {PAPER_NAMES.get(m, m)}: {err:.3f} / {dz:.3f}")
         lines.append("")
         lines.append(
             f"Cells are MADE (m) / MARDE (%) on the common valid ToF pixels of the first camera "
@@ -306,6 +358,17 @@ def run_table2(
             )
         )
         evaluated = full if cfg.depth_source == "fused" else full.select(first)
+        oracle = linear_oracle(truth0, full.points[first], tof.intrinsics, cfg.tof)
+        oracle_depth = render_depth(start_to_cam(oracle.apply(evaluated.points)), tof.intrinsics)
+        oracle_err = depth_errors(oracle_depth, tof.depth)
+        runs[-1] = dataclasses.replace(
+            runs[-1],
+            oracle_made_m=oracle_err.made_m,
+            oracle_marde_percent=oracle_err.marde_percent,
+            oracle_scale=tuple(float(v) for v in oracle.scale),  # type: ignore[arg-type]
+        )
+        centres = imagined.imagined_waypoints().positions[1:]
+        true_centres = imagined.T_start_cam_true[1:, :3, 3]
         say(f"{name}: {len(measured)} measured, {len(subsample)} imagined points ({runs[-1].seconds:.1f} s)")
         # 3. Each method: calibrate, render the calibrated cloud from the first camera, compare.
         for method in cfg.methods:
@@ -320,6 +383,7 @@ def run_table2(
             calib_s = time.perf_counter() - t1
             pred = render_depth(start_to_cam(calib.apply_points(evaluated.points)), tof.intrinsics)
             err = depth_errors(pred, tof.depth)
+            off = calib.apply_points(centres) - true_centres
             cells.append(
                 Table2Cell(
                     scenario=name,
@@ -332,10 +396,45 @@ def run_table2(
                     converged=bool(calib.converged),
                     warnings=tuple(calib.warnings),
                     seconds=calib_s,
+                    waypoint_error_m=float(np.mean(np.linalg.norm(off, axis=1))) if len(off) else math.nan,
+                    waypoint_dz_m=float(np.mean(np.abs(off[:, 2]))) if len(off) else math.nan,
                 )
             )
             say(f"  {method}: MADE {err.made_m:.3f} m, MARDE {err.marde_percent:.2f} % ({calib_s:.1f} s)")
     return Table2Result(cfg, tuple(cells), tuple(runs), stamp, _machine(), time.perf_counter() - started)
+
+
+def linear_oracle(
+    true_points: FloatArray, imagined_points: FloatArray, intrinsics: Intrinsics, tof: ToFConfig
+) -> ScaledTransform:
+    """The best map q = R·diag(s)·p + t from frame 0's imagined points to their true points, by
+    least squares over the pixels whose true point the ToF could see (inside its image and range).
+
+    A reference for what any calibration of this form can reach (it uses ground truth, so it is
+    not a method): the non-linear imagination errors it cannot remove are the floor of Table II.
+    ``true_points`` (H·W, 3) with NaN where the pixel saw nothing, ``imagined_points`` (M, 3) the
+    frame's reconstructed points in the same pixel order (M = finite true points).
+    """
+    from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator
+    from tadreamer.calibration.transform import ScaledTransform
+
+    finite = np.isfinite(true_points).all(axis=1)
+    truth, imagined_points = true_points[finite], np.asarray(imagined_points, dtype=np.float64)
+    cam = start_to_cam(truth)
+    K = intrinsics
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K.fx * cam[:, 0] / cam[:, 2] + K.cx
+        v = K.fy * cam[:, 1] / cam[:, 2] + K.cy
+    ranges = np.linalg.norm(cam, axis=1)
+    seen = (cam[:, 2] > 0) & (u >= -0.5) & (u < K.width - 0.5) & (v >= -0.5) & (v < K.height - 0.5)
+    seen &= (ranges >= tof.min_range) & (ranges <= tof.max_range)
+    if seen.sum() < 10:
+        return ScaledTransform.identity()
+    weights = np.full(int(seen.sum()), 1.0 / seen.sum())
+    estimator = AnisotropicSimilarityEstimator(
+        np.full(3, 1e-3), np.full(3, 1e3), inner_iterations=5000, inner_tolerance=1e-14
+    )
+    return estimator.estimate(imagined_points[seen], truth[seen], weights, ScaledTransform.identity())
 
 
 def parse_list(text: str | None, valid: Sequence[str], what: str) -> tuple[str, ...] | None:
