@@ -42,7 +42,9 @@ def list_command() -> None:
 @sim_app.command("render")
 @handle_errors
 def render_command(
-    scenario: Annotated[str, typer.Argument(help="Scenario name (see `tadreamer sim list`).")],
+    scenario: Annotated[
+        str, typer.Argument(metavar="SCENARIO", help="Scenario name (see `tadreamer sim list`).")
+    ],
     out: Annotated[Path, typer.Option("--out", help="Output folder (observation artifacts + ground truth).")],
     seed: Annotated[int, typer.Option("--seed", help="Seed of the sensor noise (and of --imagine).")] = 0,
     frames: Annotated[
@@ -64,9 +66,12 @@ def render_command(
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace a non-empty output folder.")] = False,
 ) -> None:
-    """Render SCENARIO's observation: frames/, frames.json, camera.json, measured.ply (start frame),
-    tof_depth.npy/.png, tof_camera.json, odometry.json, instruction.txt, scenario.json (ground
-    truth), route_world.json and route_start.json."""
+    """Render SCENARIO's observation and ground truth into a folder.
+
+    Writes frames/, frames.json, camera.json, measured.ply (start frame), tof_depth.npy/.png, \
+tof_camera.json, odometry.json, instruction.txt, scenario.json (ground truth), route_world.json \
+and route_start.json; with --imagine also a simulated candidate video and its reconstruction.
+    """
     from tadreamer.sim.imagination import imagine as imagine_fn
     from tadreamer.sim.observation import ObservationConfig, write_observation
     from tadreamer.sim.scenarios import get_scenario
