@@ -6,7 +6,7 @@ import typer
 import typer.core
 
 from tadreamer import __version__
-from tadreamer.cli import bench, calibrate, extract, plan, sim
+from tadreamer.cli import bench, calibrate, extract, plan, plot, sim
 
 _display_type_rich = typer.core.TyperOption.display_type_rich
 
@@ -47,7 +47,7 @@ def _root(
     """Root options."""
 
 
-for module in (extract, calibrate, plan, sim, bench):
+for module in (extract, calibrate, plan, plot, sim, bench):
     module.register(app)
 
 

@@ -1,0 +1,104 @@
+"""`tadreamer plot`: figures of a planned trajectory or of a calibration, from their files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tadreamer.cli.common import console, handle_errors
+
+plot_app = typer.Typer(
+    help="Figures from the files other commands write (PNG, PDF or SVG by the suffix of --out).",
+    no_args_is_help=True,
+)
+
+_OUT_HELP = "Figure to write (.png, .pdf or .svg)."
+
+
+@plot_app.callback()
+def _plot() -> None:
+    """Figures from the files other commands write (PNG, PDF or SVG by the suffix of --out)."""
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``plot`` to ``app``."""
+    app.add_typer(plot_app, name="plot")
+
+
+@plot_app.command("trajectory")
+@handle_errors
+def trajectory_command(
+    trajectory_path: Annotated[
+        Path, typer.Argument(metavar="TRAJECTORY", help="Trajectory JSON written by `tadreamer plan`.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help=_OUT_HELP)],
+    map_path: Annotated[
+        Path | None, typer.Option("--map", help="The map cloud the plan used ('world' frame), drawn below.")
+    ] = None,
+    waypoints_path: Annotated[
+        Path | None, typer.Option("--waypoints", help="The planned waypoints JSON ('world' frame), marked.")
+    ] = None,
+) -> None:
+    """Top view on the map, height profile along the path and speed over time, coloured by mode."""
+    from tadreamer.errors import InputFileError
+    from tadreamer.frames import Frame
+    from tadreamer.io import ensure_not_input, read_cloud, read_waypoints
+    from tadreamer.io.trajectory import read_trajectory
+    from tadreamer.report.plots import save_figure, trajectory_figure
+
+    ensure_not_input([out], [trajectory_path, map_path, waypoints_path])
+    document = read_trajectory(trajectory_path)
+    points = None
+    if map_path is not None:
+        points = read_cloud(map_path, frame=Frame.WORLD, nonfinite="drop").points
+    waypoints = None
+    if waypoints_path is not None:
+        waypoints = read_waypoints(waypoints_path)
+        if waypoints.frame is not document.trajectory.frame:
+            raise InputFileError(
+                waypoints_path,
+                f"waypoints are in the '{waypoints.frame.value}' frame, the trajectory in "
+                f"'{document.trajectory.frame.value}'",
+            )
+    fig = trajectory_figure(document.trajectory, points, waypoints, document.robot)
+    save_figure(fig, out)
+    console.print(f"wrote {out}", highlight=False, markup=False)
+
+
+@plot_app.command("calibration")
+@handle_errors
+def calibration_command(
+    calibration_path: Annotated[
+        Path, typer.Argument(metavar="CALIBRATION", help="Calibration JSON written by `tadreamer calibrate`.")
+    ],
+    imagined: Annotated[Path, typer.Option("--imagined", help="The imagined cloud that was calibrated.")],
+    measured: Annotated[
+        Path, typer.Option("--measured", help="The measured cloud it was calibrated against.")
+    ],
+    out: Annotated[Path, typer.Option("--out", help=_OUT_HELP)],
+) -> None:
+    """Imagined vs measured cloud before and after the calibration, top and side views."""
+    from tadreamer.calibration import Calibration
+    from tadreamer.errors import InputFileError, ValidationError
+    from tadreamer.io import ensure_not_input, read_cloud, read_json
+    from tadreamer.report.plots import calibration_figure, save_figure
+
+    ensure_not_input([out], [calibration_path, imagined, measured])
+    try:
+        calibration = Calibration.from_dict(read_json(calibration_path))
+    except ValidationError as exc:
+        raise InputFileError(calibration_path, str(exc)) from None
+    imagined_points = read_cloud(imagined).points
+    measured_points = read_cloud(measured).points
+    scale = ", ".join(f"{v:.3f}" for v in calibration.scale)
+    summary = (
+        f"{calibration.method}: scale [{scale}], rmse {calibration.rmse:.3f} m, "
+        f"overlap {calibration.overlap:.2f}, {len(calibration.warnings)} warning(s)"
+    )
+    fig = calibration_figure(
+        imagined_points, measured_points, calibration.apply_points(imagined_points), summary
+    )
+    save_figure(fig, out)
+    console.print(f"wrote {out}", highlight=False, markup=False)
