@@ -161,3 +161,21 @@ def test_a_blocked_leg_says_what_closes_it_off(wall_map):
     msg = str(info.value)
     assert "obstacles in the body's height band" in msg and "m² the robot can reach" in msg
     assert "no closer than" in msg
+
+
+def test_a_ground_waypoint_that_cannot_be_placed_says_why(wall_world):
+    # Outside the scan: the map is grown to include the waypoint but has no ground there.
+    pos = np.array([[1.5, 2.0, 0.0], [20.0, 4.0, 0.0]])
+    with pytest.raises(PlanningInfeasibleError, match=r"waypoint 1 at .* no measured ground"):
+        plan(wall_world.cloud, Waypoints.from_arrays("world", [0, 1], pos))
+
+
+def test_explain_ground_cell_names_the_cause(wall_map, wall_world):
+    from tadreamer.planning.diagnose import explain_ground_cell
+
+    robot = RobotConfig()
+    wall_x = wall_world.wall_x
+    assert explain_ground_cell(wall_map, np.array([wall_x, 4.0]), 0.35, robot) == "is inside an obstacle"
+    near = explain_ground_cell(wall_map, np.array([wall_x - 0.4, 4.0]), 0.35, robot)
+    assert near.startswith("is 0.") and "from an obstacle, closer than the body's 0.35 m clearance" in near
+    assert "no measured ground" in explain_ground_cell(wall_map, np.array([-0.8, 4.0]), 0.35, robot)

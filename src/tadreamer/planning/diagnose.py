@@ -18,7 +18,7 @@ from tadreamer.frames import FloatArray
 from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.mapping import PlanningMap
 
-__all__ = ["explain_air_block", "explain_ground_block"]
+__all__ = ["explain_air_block", "explain_ground_block", "explain_ground_cell"]
 
 
 def _fmt(p: FloatArray) -> str:
@@ -56,6 +56,25 @@ def explain_ground_block(
         f"{head}: the {area:.0f} m² the robot can reach from the start are closed off by "
         f"{', '.join(parts) or 'the map edge'}; they come no closer than {closest:.1f} m to the goal"
     )
+
+
+def explain_ground_cell(world: PlanningMap, xy: FloatArray, clearance: float, robot: RobotConfig) -> str:
+    """Why the body cannot stand at ``xy`` (2,): a phrase such as "lies on unmapped ground"."""
+    grid, band = world.terrain.grid, world.band
+    cell = tuple(grid.index(np.asarray(xy, dtype=np.float64)[None, :2])[0])
+    causes = _lethal_causes(world, robot)
+    phrases = (
+        "is inside an obstacle",
+        f"is on terrain steeper than {robot.ground.max_slope_deg:g}°",
+        f"is on terrain rougher than {robot.ground.max_roughness:g} m",
+        "lies where the map has no measured ground (outside the scan or in a gap)",
+    )
+    if band.lethal[cell]:
+        return phrases[int(causes[cell])]
+    idx = ndimage.distance_transform_edt(~band.lethal, return_distances=False, return_indices=True)
+    nearest = tuple(int(i[cell]) for i in idx)
+    what = ("an obstacle", "steep terrain", "rough terrain", "unmapped ground")[int(causes[nearest])]
+    return f"is {float(band.sdf[cell]):.2f} m from {what}, closer than the body's {clearance:.2f} m clearance"
 
 
 def _lethal_causes(world: PlanningMap, robot: RobotConfig) -> np.ndarray:

@@ -20,7 +20,7 @@ import numpy as np
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray
 from tadreamer.planning.config import RobotConfig
-from tadreamer.planning.diagnose import explain_air_block, explain_ground_block
+from tadreamer.planning.diagnose import explain_air_block, explain_ground_block, explain_ground_cell
 from tadreamer.planning.errors import PlanningInfeasibleError
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.planning.search import air_checker, air_path, ground_checker, ground_path, straight_leg_free
@@ -115,7 +115,8 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
         raise ValidationError(f"a mission needs at least 2 waypoints, but got {len(waypoints)}")
     runs = mode_runs(waypoints.modes)
     seg_of = {i: (s, idx[0], idx[-1]) for s, (_, idx) in enumerate(runs) for i in idx}
-    fits = world.band.sdf >= robot.radius + 0.5 * robot.planner.safety_margin
+    fits_clearance = robot.radius + 0.5 * robot.planner.safety_margin
+    fits = world.band.sdf >= fits_clearance
     safe = robot.radius + robot.planner.safety_margin
     radius = robot.landing.search_radius
     out = []
@@ -132,8 +133,8 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
                         Mode.GROUND,
                         first,
                         last,
-                        f"waypoint {i} at {_fmt(p)} is inside an obstacle or on untraversable terrain and no "
-                        f"free terrain lies within {radius:g} m",
+                        f"waypoint {i} at {_fmt(p)} {explain_ground_cell(world, xy, fits_clearance, robot)}, "
+                        f"and no free terrain lies within {radius:g} m",
                     )
                 xy = moved
             h, _ = world.terrain.height_at(xy[None])
