@@ -11,6 +11,7 @@ from tadreamer.calibration.correspondences import prepare_measured, trimmed_indi
 from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator, CoupledScaleEstimator, PosePrior
 from tadreamer.calibration.icp import run_icp
 from tadreamer.calibration.problem import CalibrationProblem
+from tadreamer.calibration.stage2 import run_stage2
 from tadreamer.calibration.synthetic import make_case
 from tadreamer.calibration.transform import ScaledTransform
 from tadreamer.errors import ValidationError
@@ -27,7 +28,7 @@ def test_option_defaults_are_pinned():
     assert o.scale_bounds == (0.02, 50.0) and o.stage2_scale_bounds == (0.5, 2.0)
     assert o.search_range == (0.1, 10.0) and (o.search_grid, o.search_levels) == (9, 3)
     assert (o.icp_points, o.tree_points, o.icp_rounds, o.anderson_depth) == (3000, 12000, 2, 5)
-    assert (o.trim_forward, o.trim_backward) == (0.6, 0.8)
+    assert (o.trim_forward, o.trim_backward, o.range_exponent, o.refine_points) == (0.6, 0.8, 2.0, 6000)
     assert (o.range_margin, o.range_margin_m, o.window_dilation, o.ray_resolution_deg) == (0.0, 0.0, 1, 1.0)
     assert (o.search_points, o.stage1_basins) == (500, 1)
     assert (o.levelling, o.level_max_deg, o.level_min_deg, o.level_turns_deg) == (True, 40.0, 0.5, (0.0,))
@@ -46,6 +47,7 @@ def test_option_defaults_are_pinned():
         ("scale_bounds", (2.0, 1.0), "scale_bounds"),
         ("stage2_scale_bounds", (1.1, 2.0), "contain 1.0"),
         ("trim_forward", 0.0, "trim_forward"),
+        ("range_exponent", -1.0, "range_exponent"),
         ("icp_points", 3, "icp_points"),
         ("inlier_distance", -1.0, "inlier_distance"),
     ],
@@ -59,6 +61,19 @@ def test_trimmed_indices_keep_the_closest():
     d = np.array([5.0, 1.0, 3.0, 2.0, 4.0])
     assert sorted(trimmed_indices(d, 0.6)) == [1, 2, 3]
     assert len(trimmed_indices(d, 1.0)) == 5 and len(trimmed_indices(np.zeros(0), 0.5)) == 0
+
+
+def test_range_weights_make_residuals_relative():
+    """(ℓ / r)²: a residual at twice the median range weighs a quarter; γ = 0 gives ones; a far
+    point with a larger absolute but the same relative residual is not trimmed first."""
+    points = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
+    measured = prepare_measured(points)  # median range 1.5 m
+    w = measured.range_weights(points, CalibrationOptions())
+    np.testing.assert_allclose(w, [1.5**2, (1.5 / 2) ** 2, (1.5 / 4) ** 2, 10.0**2])
+    np.testing.assert_allclose(measured.range_weights(points, CalibrationOptions(range_exponent=0)), 1.0)
+    distances = np.array([0.010, 0.021, 0.039, 0.0001])
+    assert 2 in trimmed_indices(distances * np.sqrt(w), 0.75)  # 4 m point: 1 % of range, kept
+    assert 1 not in trimmed_indices(distances * np.sqrt(w), 0.75)  # 2 m point: 1.05 %, dropped
 
 
 @pytest.mark.parametrize(("depth", "prior"), [(0, PosePrior()), (5, PosePrior()), (5, PosePrior(0.01, 0.2))])
@@ -121,3 +136,16 @@ def test_one_way_nearest_neighbours_shrink_but_ours_do_not():
     assert np.all(naive < 0.9 * truth.scale)  # started at the truth, it still shrank by > 10 %
     ours = calibrate(case.imagined, case.measured, case.image_hfov, method="stage1-only")
     assert np.allclose(ours.scale, truth.scale, rtol=0.03)
+
+
+def test_stage2_never_returns_a_map_rated_worse_than_its_start():
+    """From an exact start the trimmed objective is flat: stage 2 may wander by noise, but it
+    must not hand back a map its own objective rates worse than the start it was given."""
+    case = make_case(2, n_imagined=6000, n_measured=3000, truth=ScaledTransform.identity())
+    options = CalibrationOptions()
+    problem = CalibrationProblem(
+        case.imagined.points, prepare_measured(case.measured, options), case.image_hfov, None, options
+    )
+    start = ScaledTransform.identity()
+    outcome = run_stage2(problem, start)
+    assert problem.evaluate(outcome.transform) <= problem.evaluate(start)

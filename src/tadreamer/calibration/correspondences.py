@@ -11,8 +11,11 @@ So pairs come from both directions:
   the window; a measured point always has a true counterpart in the imagined scene, so this
   direction resists shrinking and growing alike.
 
-Each direction keeps its closest fraction of pairs (trimming), and the two directions weigh
-equally: the objective is ½·(trimmed mean squared distance forward + backward), in m².
+Residuals are range-normalised (:meth:`MeasuredCloud.range_weights`): a pair's squared
+distance is weighted by (ℓ / r)², r the measured range there and ℓ the median one, because ToF
+noise and the imagination's depth errors grow with range. Each direction keeps its closest
+fraction of pairs by that weighted distance (trimming), and the two directions weigh equally:
+the objective is ½·(trimmed weighted MSE forward + backward), in m² at the median range.
 The measured cloud's KD-tree and window are built once (:func:`prepare_measured`) and reused
 for every candidate video.
 """
@@ -103,6 +106,7 @@ class MeasuredCloud:
     median_range: float
     extent: float
     options_key: tuple[float, int, float, float]
+    normals: FloatArray | None = None  # (N, 3) unit normals of the local planes (k nearest neighbours)
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -125,7 +129,25 @@ class MeasuredCloud:
             self.median_range,
             self.extent,
             _window_key(options),
+            self.normals,
         )
+
+    def range_weights(self, points: FloatArray, options: CalibrationOptions) -> FloatArray:
+        """Weights (ℓ / r)^γ of residuals at ``points`` (M, 3) → (M,): r a point's range from
+        the sensor (at least ℓ / 10), ℓ the measured median range, γ =
+        ``options.range_exponent`` (0: absolute residuals, all ones).
+
+        ToF depth noise and the imagination's depth errors both grow with range, so with γ = 2
+        the residual compared is the relative one, d / r (times ℓ, so still in metres). With
+        absolute distances the trimming drops the far points first, and those pin the scale
+        down: in a mostly-ground view the far structure was trimmed away and the horizontal scale
+        drifted (by 21–32 % on an exact imagined cloud of the sim ``square``).
+        """
+        if not options.range_exponent:
+            return np.ones(len(points))
+        ell = max(self.median_range, 1e-6)
+        r = np.maximum(np.linalg.norm(points, axis=1), 0.1 * ell)
+        return (ell / r) ** options.range_exponent
 
 
 def prepare_measured(
@@ -160,7 +182,21 @@ def prepare_measured(
         median_range,
         max(extent, 1e-6),
         _window_key(options),
+        _local_normals(points, tree),
     )
+
+
+def _local_normals(points: FloatArray, tree: cKDTree, k: int = 12) -> FloatArray | None:
+    """(N, 3) unit normals: the smallest principal axis of each point's k nearest neighbours
+    (None below k points)."""
+    if len(points) < k:
+        return None
+    _, j = tree.query(points, k=k, workers=1)
+    nb = points[j]  # (N, k, 3)
+    centred = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", centred, centred)
+    _, vectors = np.linalg.eigh(cov)
+    return np.ascontiguousarray(vectors[:, :, 0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,8 +204,9 @@ class PairSet:
     """Trimmed pairs found at one transform, ready for an estimator.
 
     ``source`` (M, 3): imagined points in the ICP loop's base coordinates (before the transform);
-    ``target`` (M, 3): their measured partners; ``weights`` (M,) sum to 1, so
-    ``objective = Σ w·d²`` is ½·(trimmed forward MSE + trimmed backward MSE) in m² (one
+    ``target`` (M, 3): their measured partners; ``weights`` (M,) = ½ · (range weight) / (pairs
+    kept in that direction), so ``objective = Σ w·d²`` is ½·(trimmed weighted forward MSE +
+    backward MSE) in m² at the median range (the weights sum to 1 with ``range_exponent`` 0; one
     direction's MSE when the other has no pairs). ``backward_distances`` holds every backward
     query's distance, untrimmed, for the overlap figure.
     """
@@ -212,15 +249,18 @@ class CorrespondenceFinder:
         tree_source: FloatArray,
         backward_targets: FloatArray,
         measured: MeasuredCloud,
-        trim_forward: float,
-        trim_backward: float,
+        options: CalibrationOptions,
+        forward_weights: FloatArray | None = None,
     ) -> None:
         self.forward_source = forward_source
         self.tree_source = tree_source
         self.backward_targets = backward_targets
         self.measured = measured
-        self.trim_forward = trim_forward
-        self.trim_backward = trim_backward
+        self.options = options
+        # range weights, fixed for the round (so re-pairing never raises the objective): backward
+        # at the measured points, forward at the partners found where the round started
+        self.forward_weights = np.ones(len(forward_source)) if forward_weights is None else forward_weights
+        self.backward_weights = measured.range_weights(backward_targets, options)
 
     @classmethod
     def for_round(
@@ -246,35 +286,41 @@ class CorrespondenceFinder:
             source[tree_idx],
             backward_targets,
             measured,
-            options.trim_forward,
-            options.trim_backward,
+            options,
+            _forward_weights(mapped[forward_idx], measured, options),
         )
 
     def find(self, transform: ScaledTransform) -> PairSet:
         sources, targets, dists, weights = [], [], [], []
         n_f = n_b = 0
         backward_all = np.zeros(0)
+        share_f: FloatArray = np.zeros(0)
+        share_b: FloatArray = np.zeros(0)
         if len(self.forward_source):
             d_f, j_f = self.measured.tree.query(transform.apply(self.forward_source), workers=1)
-            keep = trimmed_indices(d_f, self.trim_forward)
+            f = self.forward_weights
+            keep = trimmed_indices(d_f * np.sqrt(f), self.options.trim_forward)
             n_f = len(keep)
             sources.append(self.forward_source[keep])
             targets.append(self.measured.points[j_f[keep]])
             dists.append(d_f[keep])
+            share_f = f[keep]
         if len(self.tree_source) and len(self.backward_targets):
             tree = cKDTree(transform.apply(self.tree_source), balanced_tree=False, compact_nodes=False)
             d_b, j_b = tree.query(self.backward_targets, workers=1)
             backward_all = d_b
-            keep = trimmed_indices(d_b, self.trim_backward)
+            f = self.backward_weights
+            keep = trimmed_indices(d_b * np.sqrt(f), self.options.trim_backward)
             n_b = len(keep)
             sources.append(self.tree_source[j_b[keep]])
             targets.append(self.backward_targets[keep])
             dists.append(d_b[keep])
+            share_b = f[keep]
         share = 0.5 if (n_f and n_b) else 1.0
         if n_f:
-            weights.append(np.full(n_f, share / n_f))
+            weights.append(share_f * (share / n_f))
         if n_b:
-            weights.append(np.full(n_b, share / n_b))
+            weights.append(share_b * (share / n_b))
         if not sources:
             empty = np.zeros((0, 3))
             return PairSet(empty, empty, np.zeros(0), np.zeros(0), 0, 0, backward_all)
@@ -287,6 +333,15 @@ class CorrespondenceFinder:
             n_b,
             backward_all,
         )
+
+
+def _forward_weights(mapped: FloatArray, measured: MeasuredCloud, options: CalibrationOptions) -> FloatArray:
+    """Range weights of forward pairs, taken at each imagined point's measured partner where
+    the round starts and then held for the round (re-pairing then never raises the objective)."""
+    if not options.range_exponent or len(mapped) == 0:
+        return np.ones(len(mapped))
+    _, j = measured.tree.query(mapped, workers=1)
+    return measured.range_weights(measured.points[j], options)
 
 
 def trimmed_indices(distances: FloatArray, keep_fraction: float) -> NDArray[np.intp]:

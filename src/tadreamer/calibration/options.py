@@ -55,6 +55,10 @@ class CalibrationOptions:
     backward pairs (measured → imagined) from at most ``icp_points`` measured points, matched
     against at most ``tree_points`` imagined points inside the window. ``trim_forward`` and
     ``trim_backward`` are the fractions of each direction's pairs kept (the closest ones).
+    Residuals are weighted, and trimmed, by (ℓ / r)^``range_exponent`` (r the measured point's
+    range, ℓ the measured median range): with 2 a residual is the distance relative to the range
+    (times ℓ, so still in metres), as the range-proportional ToF and imagination errors are,
+    and the trimming stops dropping the far points first (0: absolute distances).
     The window is a grid of ``ray_resolution_deg`` cells around the origin; its angular extent
     is dilated by ``window_dilation`` cells (the range limit is not: a range margin biases the
     scale low, see :class:`~tadreamer.calibration.correspondences.SensorWindow`).
@@ -95,6 +99,7 @@ class CalibrationOptions:
     level_min_deg: float = 0.5
     level_turns_deg: tuple[float, ...] = (0.0,)
     icp_points: int = 3000
+    refine_points: int = 6000
     tree_points: int = 12000
     icp_rounds: int = 2
     hypothesis_grid: int = 5
@@ -110,6 +115,7 @@ class CalibrationOptions:
     anderson_depth: int = 5
     trim_forward: float = 0.6
     trim_backward: float = 0.8
+    range_exponent: float = 2.0
     ray_resolution_deg: float = 1.0
     window_dilation: int = 1
     range_margin: float = 0.0
@@ -143,6 +149,7 @@ class CalibrationOptions:
             "search_points": 10,
             "stage1_basins": 1,
             "icp_points": 10,
+            "refine_points": 10,
             "tree_points": 10,
             "icp_rounds": 1,
             "hypothesis_grid": 1,
@@ -169,6 +176,8 @@ class CalibrationOptions:
             value = getattr(self, name)
             if not 0 < value <= 30:
                 raise ValidationError(f"{name} must be in (0, 30] degrees, but got {value!r}")
+        if not (math.isfinite(self.range_exponent) and 0 <= self.range_exponent <= 4):
+            raise ValidationError(f"range_exponent must be in [0, 4], but got {self.range_exponent!r}")
         for name in ("range_margin", "range_margin_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):

@@ -65,6 +65,17 @@ class CalibrationProblem:
         pairs = self.finder(transform).find(transform)
         return pairs.objective + penalty if len(pairs.weights) else math.inf
 
+    def measured_sample(self, count: int) -> FloatArray:
+        """``count`` measured points for backward queries: the first ``count`` of
+        ``backward_targets`` when it has that many, else a subsample of that size drawn from one
+        fixed seed (the same for every caller)."""
+        if count <= len(self.backward_targets):
+            return self.backward_targets[:count]
+        if count >= len(self.measured):
+            return self.measured.points
+        rng = np.random.default_rng(self.options.seed + 2)
+        return self.measured.points[np.sort(rng.choice(len(self.measured), size=count, replace=False))]
+
     def imagined_sample(self, count: int) -> FloatArray:
         """The first ``count`` imagined points of one seeded random order (the same for every caller)."""
         if count >= len(self.imagined):

@@ -140,6 +140,7 @@ def score_scales(
     d_f = np.full(len(mapped), np.inf)
     if visible.any():
         d_f[visible], _ = measured.tree.query(mapped[visible], workers=1)
+        d_f[visible] *= np.sqrt(measured.range_weights(mapped[visible], options))
     forward_mse = _trimmed_row_means(d_f.reshape(m, -1) ** 2, options.trim_forward)
     # backward: measured point → nearest imagined point, found in imagined coordinates
     local = np.einsum("mji,nj->mni", R, targets)  # Rᵀq: distances are the same in the turned frame
@@ -147,6 +148,7 @@ def score_scales(
     _, j = tree.query(unscaled, workers=1)
     partner = tree_points[j].reshape(m, -1, 3) * scales[:, None, :]
     d_b2 = np.sum((partner - local) ** 2, axis=2)
+    d_b2 = d_b2 * measured.range_weights(targets, options)[None, :]
     backward_mse = _trimmed_row_means(d_b2, options.trim_backward)
     return np.where(np.isfinite(forward_mse), 0.5 * (forward_mse + backward_mse), backward_mse)
 

@@ -139,17 +139,22 @@ def run_stage2(
         problem.measured,
         AnisotropicSimilarityEstimator(lower, upper, locked, prior=prior),
         polish_from,
-        options,
+        dataclasses.replace(options, icp_points=options.refine_points, tree_points=4 * options.refine_points),
         problem.rng,
-        problem.backward_targets,
+        problem.measured_sample(options.refine_points),
         stage="stage2",
         callback=callback,
     )
-    start_used = starts[winner.start]
+    start_used, final = starts[winner.start], icp.transform
+    # never hand back a map the objective rates worse than a start it was given (noise-level
+    # moves of an already right start: the trimmed objective is flat there)
+    scores = [problem.evaluate(t, prior.penalty(t)) for t in (final, *starts)]
+    if int(np.argmin(scores)) > 0:
+        start_used = final = starts[int(np.argmin(scores)) - 1]
     return Stage2Outcome(
-        icp.transform,
+        final,
         start_used,
-        icp.transform.scale / start_used.scale,
+        final.scale / start_used.scale,
         iterations + icp.iterations,
         icp.converged,
         tuple(w + " (kept at its stage-1 value)" for w in warnings),
