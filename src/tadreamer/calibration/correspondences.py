@@ -106,7 +106,6 @@ class MeasuredCloud:
     median_range: float
     extent: float
     options_key: tuple[float, int, float, float]
-    normals: FloatArray | None = None  # (N, 3) unit normals of the local planes (k nearest neighbours)
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -129,7 +128,6 @@ class MeasuredCloud:
             self.median_range,
             self.extent,
             _window_key(options),
-            self.normals,
         )
 
     def range_weights(self, points: FloatArray, options: CalibrationOptions) -> FloatArray:
@@ -182,21 +180,7 @@ def prepare_measured(
         median_range,
         max(extent, 1e-6),
         _window_key(options),
-        _local_normals(points, tree),
     )
-
-
-def _local_normals(points: FloatArray, tree: cKDTree, k: int = 12) -> FloatArray | None:
-    """(N, 3) unit normals: the smallest principal axis of each point's k nearest neighbours
-    (None below k points)."""
-    if len(points) < k:
-        return None
-    _, j = tree.query(points, k=k, workers=1)
-    nb = points[j]  # (N, k, 3)
-    centred = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", centred, centred)
-    _, vectors = np.linalg.eigh(cov)
-    return np.ascontiguousarray(vectors[:, :, 0])
 
 
 @dataclass(frozen=True, eq=False)

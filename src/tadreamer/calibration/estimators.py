@@ -1,7 +1,8 @@
 """What one ICP step estimates, for fixed pairs: strategy objects sharing one interface.
 
 Each estimator minimises the weighted objective ``Σ w_j ‖R·diag(s)·p_j + t − q_j‖²`` (weights
-sum to 1) plus its :class:`PosePrior` penalty over its own parameters and never returns a worse
+sum to about 1: one half per direction, times the range weights, see ``correspondences``)
+plus its :class:`PosePrior` penalty over its own parameters and never returns a worse
 transform than the one it starts from:
 
 - :class:`CoupledScaleEstimator` (stage 1): s = (s_h, κ·s_h, s_v) with κ fixed, R = I, t = 0;
@@ -55,7 +56,7 @@ _ISOTROPIC_SWEEPS = 20
 class PosePrior:
     """Soft prior centred on the identity pose: ``translation·‖t‖² + rotation·(3 − tr R)`` (m²).
 
-    ``translation`` is dimensionless (the data term's weights sum to 1, so a weight λ makes a
+    ``translation`` is dimensionless (the data term's weights sum to about 1, so a weight λ makes a
     shift of the first camera by d metres cost as much as moving every pair by √λ·d);
     ``rotation`` is in m²: (3 − tr R)·ℓ² is the squared chord a turn by θ moves a point at
     distance ℓ from the axis, so ``rotation = λ·ℓ²`` treats turns like shifts at range ℓ.
