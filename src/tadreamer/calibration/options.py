@@ -99,7 +99,7 @@ class CalibrationOptions:
     level_min_deg: float = 0.5
     level_turns_deg: tuple[float, ...] = (0.0,)
     icp_points: int = 3000
-    refine_points: int = 6000
+    refine_points: int = 3000
     tree_points: int = 12000
     icp_rounds: int = 2
     hypothesis_grid: int = 5
