@@ -152,6 +152,11 @@ def test_cli_plot_refuses_to_overwrite_an_input(tmp_path):
     assert (tmp_path / "traj.json").read_bytes() == before
 
 
+def _plot_calibration(tmp_path, imagined: str, measured: str, out: str):
+    args = ["plot", "calibration", str(tmp_path / "cal.json"), "--imagined", str(tmp_path / imagined)]
+    return runner.invoke(app, [*args, "--measured", str(tmp_path / measured), "--out", str(tmp_path / out)])
+
+
 def test_cli_plot_calibration(tmp_path):
     rng = np.random.default_rng(2)
     measured = rng.uniform([1, -1, -0.3], [4, 1, 1.0], size=(800, 3))
@@ -160,20 +165,7 @@ def test_cli_plot_calibration(tmp_path):
     write_json_atomic(tmp_path / "cal.json", cal.to_dict())
     write_cloud(tmp_path / "im.ply", PointCloud(imagined))
     write_cloud(tmp_path / "me.ply", PointCloud(measured))
-    result = runner.invoke(
-        app,
-        [
-            "plot",
-            "calibration",
-            str(tmp_path / "cal.json"),
-            "--imagined",
-            str(tmp_path / "im.ply"),
-            "--measured",
-            str(tmp_path / "me.ply"),
-            "--out",
-            str(tmp_path / "cal.svg"),
-        ],
-    )
+    result = _plot_calibration(tmp_path, "im.ply", "me.ply", "cal.svg")
     assert result.exit_code == 0, result.output
     assert (tmp_path / "cal.svg").read_bytes().startswith(b"<?xml")
 
@@ -181,20 +173,7 @@ def test_cli_plot_calibration(tmp_path):
 def test_cli_plot_calibration_names_a_broken_calibration_file(tmp_path):
     write_json_atomic(tmp_path / "cal.json", {"method": "ours"})
     write_cloud(tmp_path / "c.ply", PointCloud(np.random.default_rng(0).normal(size=(50, 3))))
-    result = runner.invoke(
-        app,
-        [
-            "plot",
-            "calibration",
-            str(tmp_path / "cal.json"),
-            "--imagined",
-            str(tmp_path / "c.ply"),
-            "--measured",
-            str(tmp_path / "c.ply"),
-            "--out",
-            str(tmp_path / "cal.png"),
-        ],
-    )
+    result = _plot_calibration(tmp_path, "c.ply", "c.ply", "cal.png")
     assert result.exit_code == 1
     assert "cal.json: calibration data lacks the key 'stage1'" in result.output
     assert not (tmp_path / "cal.png").exists()
