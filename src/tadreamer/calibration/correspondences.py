@@ -242,8 +242,9 @@ class CorrespondenceFinder:
         self.measured = measured
         self.options = options
         # range weights, fixed for the round (so re-pairing never raises the objective): backward
-        # at the measured points, forward at the partners found where the round started
-        self.forward_weights = np.ones(len(forward_source)) if forward_weights is None else forward_weights
+        # at the measured points, forward at the partners of the first query (None until then;
+        # the round's first query is at the transform it starts from)
+        self.forward_weights = forward_weights
         self.backward_weights = measured.range_weights(backward_targets, options)
 
     @classmethod
@@ -265,14 +266,7 @@ class CorrespondenceFinder:
         if len(tree_pool) == 0:
             tree_pool = np.arange(len(source))
         tree_idx = subsample(tree_pool, options.tree_points, rng)
-        return cls(
-            source[forward_idx],
-            source[tree_idx],
-            backward_targets,
-            measured,
-            options,
-            _forward_weights(mapped[forward_idx], measured, options),
-        )
+        return cls(source[forward_idx], source[tree_idx], backward_targets, measured, options)
 
     def find(self, transform: ScaledTransform) -> PairSet:
         sources, targets, dists, weights = [], [], [], []
@@ -282,6 +276,8 @@ class CorrespondenceFinder:
         share_b: FloatArray = np.zeros(0)
         if len(self.forward_source):
             d_f, j_f = self.measured.tree.query(transform.apply(self.forward_source), workers=1)
+            if self.forward_weights is None:
+                self.forward_weights = self.measured.range_weights(self.measured.points[j_f], self.options)
             f = self.forward_weights
             keep = trimmed_indices(d_f * np.sqrt(f), self.options.trim_forward)
             n_f = len(keep)
@@ -317,15 +313,6 @@ class CorrespondenceFinder:
             n_b,
             backward_all,
         )
-
-
-def _forward_weights(mapped: FloatArray, measured: MeasuredCloud, options: CalibrationOptions) -> FloatArray:
-    """Range weights of forward pairs, taken at each imagined point's measured partner where
-    the round starts and then held for the round (re-pairing then never raises the objective)."""
-    if not options.range_exponent or len(mapped) == 0:
-        return np.ones(len(mapped))
-    _, j = measured.tree.query(mapped, workers=1)
-    return measured.range_weights(measured.points[j], options)
 
 
 def trimmed_indices(distances: FloatArray, keep_fraction: float) -> NDArray[np.intp]:
