@@ -50,6 +50,7 @@ class CalibrationProblem:
         idx = subsample(np.arange(len(self.measured)), self.options.icp_points, self.rng)
         self.backward_targets = self.measured.points[idx]
         self._order: np.ndarray | None = None
+        self._scores: dict[bytes, float] = {}
 
     def finder(self, transform: ScaledTransform) -> CorrespondenceFinder:
         """Correspondence sets cropped at ``transform``, drawn from one fixed seed (the same
@@ -61,9 +62,13 @@ class CalibrationProblem:
 
     def evaluate(self, transform: ScaledTransform, penalty: float = 0.0) -> float:
         """Trimmed objective (m², plus ``penalty``) of ``transform`` on sets drawn from one fixed
-        seed, so that candidate maps from different starts are compared on equal terms."""
-        pairs = self.finder(transform).find(transform)
-        return pairs.objective + penalty if len(pairs.weights) else math.inf
+        seed, so that candidate maps from different starts are compared on equal terms. The data
+        term is computed once per transform (stage 1 scores its starts, stage 2's safeguard again)."""
+        key = np.concatenate([transform.scale, transform.rotation.ravel(), transform.translation]).tobytes()
+        if key not in self._scores:
+            pairs = self.finder(transform).find(transform)
+            self._scores[key] = pairs.objective if len(pairs.weights) else math.inf
+        return self._scores[key] + penalty
 
     def measured_sample(self, count: int) -> FloatArray:
         """``count`` measured points for backward queries: the first ``count`` of
