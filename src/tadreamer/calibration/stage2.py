@@ -39,7 +39,7 @@ from tadreamer.calibration.estimators import (
     IsotropicSimilarityEstimator,
     PosePrior,
 )
-from tadreamer.calibration.icp import IterationCallback, run_icp
+from tadreamer.calibration.icp import IcpResult, IterationCallback, run_icp
 from tadreamer.calibration.observability import pair_information, weak_scale_axes
 from tadreamer.calibration.options import CalibrationOptions
 from tadreamer.calibration.problem import CalibrationProblem, axis_spread_warning, screening_options
@@ -121,18 +121,7 @@ def run_stage2(
     lower, upper = bounds[winner.start]
     polish_from = winner.transform
     if warm:
-        warmed = run_icp(
-            problem.imagined,
-            problem.measured,
-            IsotropicSimilarityEstimator(lower, upper, shape=polish_from.scale, prior=prior),
-            polish_from,
-            options,
-            problem.rng,
-            problem.backward_targets,
-            stage="stage2-warmup",
-            rounds=1,
-            callback=callback,
-        )
+        warmed = _warm_up(problem, polish_from, (lower, upper), prior, options, "stage2-warmup", callback)
         polish_from, iterations = warmed.transform, iterations + warmed.iterations
     icp = run_icp(
         problem.imagined,
@@ -171,6 +160,32 @@ def _bounds(problem: CalibrationProblem, start: ScaledTransform) -> tuple[FloatA
     return np.maximum(lo_c, start.scale * lo_1), np.minimum(hi_c, start.scale * hi_1)
 
 
+def _warm_up(
+    problem: CalibrationProblem,
+    start: ScaledTransform,
+    bounds: tuple[FloatArray, FloatArray],
+    prior: PosePrior,
+    options: CalibrationOptions,
+    stage: str,
+    callback: IterationCallback | None,
+) -> IcpResult:
+    """One ICP round with R, t and one common factor on ``start``'s axis ratios: it brings a
+    similarity hypothesis close before the per-axis scales are freed."""
+    lower, upper = bounds
+    return run_icp(
+        problem.imagined,
+        problem.measured,
+        IsotropicSimilarityEstimator(lower, upper, shape=start.scale, prior=prior),
+        start,
+        options,
+        problem.rng,
+        problem.backward_targets,
+        stage=stage,
+        rounds=1,
+        callback=callback,
+    )
+
+
 def _refine(
     problem: CalibrationProblem,
     start: ScaledTransform,
@@ -183,18 +198,7 @@ def _refine(
     of free per-axis ICP, on the screening sample sizes."""
     options = screening_options(problem.options)
     lower, upper = bounds
-    warm = run_icp(
-        problem.imagined,
-        problem.measured,
-        IsotropicSimilarityEstimator(lower, upper, shape=start.scale, prior=prior),
-        start,
-        options,
-        problem.rng,
-        problem.backward_targets,
-        stage="stage2-screen-warmup",
-        rounds=1,
-        callback=callback,
-    )
+    warm = _warm_up(problem, start, bounds, prior, options, "stage2-screen-warmup", callback)
     free = run_icp(
         problem.imagined,
         problem.measured,
