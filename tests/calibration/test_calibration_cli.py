@@ -139,9 +139,9 @@ def test_bad_options_files_name_the_file_and_the_key(files, tmp_path):
     base = ["--imagined", d / "imagined.ply", "--measured", d / "measured.pcd", "--hfov", 60]
     out = tmp_path / "o.json"
     cases = {
-        "[stage2]\nrefine_pionts = 10\n": "unknown option 'stage2.refine_pionts'",
-        "[search]\ngrid = 2\n": "search.grid must be an integer >= 3",
-        "colour = 1\n": "unknown option 'colour'",
+        "[stage2]\nrefine_pionts = 10\n": "stage2.refine_pionts: unknown key",
+        "[search]\ngrid = 2\n": "search.grid: must be an integer >= 3",
+        "colour = 1\n": "colour: unknown key",
         "[search\n": "invalid TOML",
     }
     for i, (text, message) in enumerate(cases.items()):

@@ -46,16 +46,16 @@ def test_toml_overrides_and_to_dict_lists_every_parameter(tmp_path):
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("radus = 0.3\n", r"unknown key 'radus'"),
-        ("[air]\nmax_speed = -1\n", r"'air.max_speed' must be > 0"),
-        ("radius = 'big'\n", r"'radius' must be a number"),
+        ("radus = 0.3\n", r"radus: unknown key"),
+        ("[air]\nmax_speed = -1\n", r"air.max_speed: must be > 0"),
+        ("radius = 'big'\n", r"radius: must be a number"),
         ("[planner.stopping]\nmax_iterations = 2.5\n", r"must be an integer"),
         ("radius = \n", r"invalid TOML"),
-        ("[planner]\ncurvature_margin = 1.2\n", r"'planner.curvature_margin' must be <= 1.0"),
-        ("[planner]\nyaw_rate_margin = 0\n", r"'planner.yaw_rate_margin' must be > 0"),
-        ("[planner.fallback]\nclearance_factor = 0.5\n", r"'planner.fallback.clearance_factor' must be >= 1"),
+        ("[planner]\ncurvature_margin = 1.2\n", r"planner.curvature_margin: must be <= 1"),
+        ("[planner]\nyaw_rate_margin = 0\n", r"planner.yaw_rate_margin: must be > 0"),
+        ("[planner.fallback]\nclearance_factor = 0.5\n", r"planner.fallback.clearance_factor: must be >= 1"),
         ("[planner.fallback]\niterations_factor = 1.5\n", r"must be an integer"),
-        ("[planner.fallback]\nsteps = 2\n", r"unknown key 'planner.fallback.steps'"),
+        ("[planner.fallback]\nsteps = 2\n", r"planner.fallback.steps: unknown key"),
     ],
 )
 def test_bad_toml_names_file_and_key(tmp_path, text, match):

@@ -97,7 +97,7 @@ def test_the_start_footprint_is_ground_even_where_the_sensor_does_not_look():
 
 def test_unknown_space_is_an_explicit_policy():
     assert RobotConfig().planner.unknown == "free"
-    with pytest.raises(ConfigError, match=r"'planner.unknown' must be one of 'free', 'occupied'"):
+    with pytest.raises(ConfigError, match=r"planner.unknown: must be one of 'free', 'occupied'"):
         robot_config_from_dict({"planner": {"unknown": "maybe"}})
     scenario = get_scenario("notice")
     base = scenario_robot(scenario)

@@ -25,6 +25,7 @@ from typing import Any, ClassVar, get_type_hints
 
 from tadreamer.errors import ConfigError, ValidationError
 from tadreamer.io.tomlfile import read_toml
+from tadreamer.schema import SettingError, unknown_key
 
 __all__ = [
     "CalibrationOptions",
@@ -37,6 +38,7 @@ __all__ = [
     "Stage2Options",
     "WarningOptions",
     "load_options",
+    "options_from_table",
     "options_toml",
 ]
 
@@ -64,15 +66,13 @@ class _Record:
         for name, minimum in minimums.items():
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-                raise ValidationError(
-                    f"{self._name(name)} must be an integer >= {minimum}, but got {value!r}"
-                )
+                raise SettingError(self._name(name), f"must be an integer >= {minimum}, but got {value!r}")
 
     def _numbers(self, names: tuple[str, ...]) -> None:
         for name in names:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValidationError(f"{self._name(name)} must be a number, but got {value!r}")
+                raise SettingError(self._name(name), f"must be a number, but got {value!r}")
             object.__setattr__(self, name, float(value))
 
     def _within(self, name: str, low: float, high: float, *, closed_low: bool, closed_high: bool) -> None:
@@ -81,18 +81,17 @@ class _Record:
         ok_high = value <= high if closed_high else value < high
         if not (math.isfinite(value) and ok_low and ok_high):
             span = f"{'[' if closed_low else '('}{low:g}, {high:g}{']' if closed_high else ')'}"
-            raise ValidationError(f"{self._name(name)} must be in {span}, but got {value!r}")
+            raise SettingError(self._name(name), f"must be in {span}, but got {value!r}")
 
     def _interval(self, name: str) -> None:
         value = getattr(self, name)
         try:
             lo, hi = (float(v) for v in value)
         except (TypeError, ValueError):
-            raise ValidationError(f"{self._name(name)} must be (low, high), but got {value!r}") from None
+            raise SettingError(self._name(name), f"must be (low, high), but got {value!r}") from None
         if not (0 < lo < hi and math.isfinite(hi)):
-            raise ValidationError(
-                f"{self._name(name)} must be (low, high) with 0 < low < high, but got {(lo, hi)}"
-            )
+            problem = f"must be (low, high) with 0 < low < high, but got {(lo, hi)}"
+            raise SettingError(self._name(name), problem)
         object.__setattr__(self, name, (lo, hi))
 
     def to_dict(self) -> dict[str, Any]:
@@ -111,18 +110,15 @@ class _Record:
     def from_dict(cls, data: Mapping[str, Any]) -> Any:
         """The record from :meth:`to_dict`'s form; missing keys keep their defaults.
 
-        Unknown keys and wrong types raise ValidationError naming the dotted key."""
+        Unknown keys and wrong types raise :class:`~tadreamer.schema.SettingError` (a
+        ValidationError) naming the dotted key."""
         prefix = f"{cls.SECTION}." if cls.SECTION else ""
         if not isinstance(data, Mapping):
-            where = f"'{cls.SECTION}'" if cls.SECTION else "the options"
-            raise ValidationError(f"{where} must be a table of settings, but got {data!r}")
+            raise SettingError(cls.SECTION, f"must be a table of settings, but got {data!r}")
         known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
         unknown = [k for k in data if k not in known]
         if unknown:
-            raise ValidationError(
-                f"unknown option '{prefix}{unknown[0]}'; expected one of: "
-                + ", ".join(f"{prefix}{k}" for k in known)
-            )
+            raise unknown_key(f"{prefix}{unknown[0]}", known)
         hints = get_type_hints(cls)
         values: dict[str, Any] = {}
         for name, value in data.items():
@@ -518,10 +514,19 @@ def load_options(path: str | Path) -> CalibrationOptions:
     Errors name the file and the key."""
     p = Path(path)
     data = read_toml(p, "file", lambda path, problem: ConfigError(f"{path}: {problem}"))
+    return options_from_table(data, file=p)
+
+
+def options_from_table(table: Any, prefix: str = "", file: str | Path | None = None) -> CalibrationOptions:
+    """:meth:`CalibrationOptions.from_dict` for a TOML table found at ``prefix`` (a run config's
+    ``calibrate.options``) in ``file``: every error is one :class:`SettingError` naming both."""
     try:
-        return CalibrationOptions.from_dict(data)
-    except (ValidationError, TypeError) as exc:
-        raise ConfigError(f"{p}: {exc}") from None
+        options = CalibrationOptions.from_dict(table)
+    except SettingError as exc:
+        raise (exc.under(prefix) if prefix else exc).at(file) from None
+    except (ValidationError, TypeError) as exc:  # a cross-field check: its message names the key
+        raise SettingError(prefix, str(exc), file) from None
+    return options  # type: ignore[no-any-return]
 
 
 def options_toml(options: CalibrationOptions | None = None) -> str:

@@ -4,21 +4,22 @@ A robot TOML file holds the physical robot at top level and in the ``[ground]``,
 ``[takeoff]``, ``[landing]`` and ``[power]`` tables, plus an optional ``[planner]`` table (map
 resolution, cost margins, sampling) with nested ``[planner.terrain]``, ``[planner.weights]``,
 ``[planner.stopping]`` and ``[planner.fallback]`` (the second optimisation round). Each field's
-``doc`` (in its metadata) is its help text. Every key is optional; unknown keys and out-of-range values raise
-:class:`ConfigError` naming the file and the key. Units: metres, seconds, radians unless the
-key name says ``_deg``; power in watts.
+``doc`` (in its metadata) is its help text. Every key is optional; unknown keys and out-of-range
+values raise :class:`~tadreamer.schema.SettingError` (a ConfigError) naming the file and the key
+(the shared schema, :mod:`tadreamer.schema`). Units: metres, seconds, radians unless the key name
+says ``_deg``; power in watts.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar, get_type_hints
+from typing import Any
 
 from tadreamer.errors import ConfigError
 from tadreamer.io.tomlfile import read_toml
+from tadreamer.schema import SettingError, check_range, parse_record
 
 __all__ = [
     "UNKNOWN_POLICIES",
@@ -37,9 +38,6 @@ __all__ = [
     "load_robot_config",
     "robot_config_from_dict",
 ]
-
-T = TypeVar("T")
-
 
 def _param(
     default: float, *, minimum: float = 0.0, strict: bool = True, maximum: float | None = None, doc: str = ""
@@ -265,69 +263,26 @@ class RobotConfig:
 
 
 def _check_bounds(obj: Any, prefix: str) -> None:
+    """Every field of ``obj`` (nested records too) within its metadata's range and choices."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         key = f"{prefix}{f.name}"
         if dataclasses.is_dataclass(value):
             _check_bounds(value, f"{key}.")
-            continue
-        choices = f.metadata.get("choices")
-        if choices is not None:
-            if value not in choices:
-                raise ConfigError(
-                    f"robot config '{key}' must be one of {', '.join(map(repr, choices))}, but got {value!r}"
-                )
-            continue
-        lo, strict = f.metadata.get("minimum"), f.metadata.get("strict", True)
-        if lo is None:
-            continue
-        if not math.isfinite(value) or (value <= lo if strict else value < lo):
-            op = ">" if strict else ">="
-            raise ConfigError(f"robot config '{key}' must be {op} {lo}, but got {value}")
-        hi = f.metadata.get("maximum")
-        if hi is not None and value > hi:
-            raise ConfigError(f"robot config '{key}' must be <= {hi}, but got {value}")
-
-
-def robot_config_from_dict(data: dict[str, Any], source: str = "robot config") -> RobotConfig:
-    """Build a RobotConfig from nested dicts (TOML tables); ``source`` prefixes error messages."""
-    try:
-        return _from_dict(RobotConfig, data, "", source)
-    except ConfigError as exc:
-        if str(exc).startswith(source):
-            raise
-        raise ConfigError(f"{source}: {exc}") from None
-
-
-def _from_dict(cls: type[T], data: Any, prefix: str, source: str) -> T:
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: '{prefix.rstrip('.') or 'top level'}' must be a table")
-    hints = get_type_hints(cls)
-    known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(
-            f"{source}: unknown key '{prefix}{unknown[0]}'; valid keys here: {', '.join(sorted(known))}"
-        )
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        kind = hints[name]
-        key = f"{prefix}{name}"
-        if dataclasses.is_dataclass(kind):
-            kwargs[name] = _from_dict(kind, value, f"{key}.", source)
-        elif kind is str:
-            if not isinstance(value, str):
-                raise ConfigError(f"{source}: '{key}' must be a string, but got {value!r}")
-            kwargs[name] = value
-        elif kind is int:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(f"{source}: '{key}' must be an integer, but got {value!r}")
-            kwargs[name] = value
         else:
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ConfigError(f"{source}: '{key}' must be a number, but got {value!r}")
-            kwargs[name] = float(value)
-    return cls(**kwargs)
+            check_range(key, value, f.metadata)
+
+
+def robot_config_from_dict(
+    data: dict[str, Any], source: str = "robot config", prefix: str = ""
+) -> RobotConfig:
+    """Build a RobotConfig from nested dicts (TOML tables) through the shared schema
+    (:func:`tadreamer.schema.parse_record`); errors are one :class:`SettingError` naming ``source``
+    (the file) and the dotted key under ``prefix`` (``plan.robot`` in a run config)."""
+    try:
+        return parse_record(RobotConfig, data, prefix)
+    except SettingError as exc:
+        raise exc.at(source) from None
 
 
 def load_robot_config(path: str | Path | None) -> RobotConfig:
