@@ -24,7 +24,16 @@ from typing import Any, TypeVar
 
 from tadreamer.errors import ConfigError, ValidationError
 
-__all__ = ["SettingError", "keys", "parse_record", "parse_value", "setting", "unknown_key"]
+__all__ = [
+    "SettingError",
+    "check_range",
+    "check_record",
+    "keys",
+    "parse_record",
+    "parse_value",
+    "setting",
+    "unknown_key",
+]
 
 T = TypeVar("T")
 
@@ -178,3 +187,15 @@ def _arms(hint: Any) -> tuple[Any, ...]:
     if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
         return typing.get_args(hint)
     return (hint,)
+
+
+def check_record(record: Any, prefix: str = "") -> None:
+    """Every setting of the built ``record`` within its range and choices (values that arrived
+    after parsing, such as flags and batch overrides, are checked here)."""
+    for f in dataclasses.fields(record):
+        value = getattr(record, f.name)
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            check_record(value, key)
+        else:
+            check_range(key, value, f.metadata)

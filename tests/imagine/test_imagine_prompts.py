@@ -105,9 +105,9 @@ def test_config_file_sets_the_loop_and_overrides_prompts(tmp_path):
 @pytest.mark.parametrize(
     ("text", "error", "message"),
     [
-        ("[imagine]\ncandidatez = 3\n", ConfigError, "unknown key \\[imagine\\] 'candidatez'"),
-        ("[imagine]\ncandidates = 'five'\n", ConfigError, "candidates must be int"),
-        ("[imagine]\ncandidates = 0\n", ConfigError, "candidates must be >= 1"),
+        ("[imagine]\ncandidatez = 3\n", ConfigError, "imagine.candidatez: unknown key"),
+        ("[imagine]\ncandidates = 'five'\n", ConfigError, "imagine.candidates: must be an integer"),
+        ("[imagine]\ncandidates = 0\n", ConfigError, "imagine.candidates: must be >= 1"),
         ('[imagine.vlm]\napi_key = "sk-123"\n', ConfigError, "keys come only from the environment"),
         ('[imagine.prompts]\nsemm = "x.txt"\n', ConfigError, "unknown prompt"),
         ('[imagine.prompts]\nsem = "nowhere.txt"\n', InputFileError, "nowhere.txt: not found"),

@@ -96,10 +96,10 @@ def test_flags_override_the_file(tmp_path):
     ("text", "message"),
     [
         ("[nope]\nx = 1\n", r"unknown table \[nope\]"),
-        ("[run]\noutdir = 'x'\n", r"unknown key \[run\] 'outdir'"),
+        ("[run]\noutdir = 'x'\n", r"run.toml: run.outdir: unknown key"),
         ("[imagine.vlm]\napi_key = 'sk-x'\n", r"keys come only from the environment"),
-        ("[feedback]\nmax_rmse_m = 'big'\n", r"\[feedback\] max_rmse_m must be a float"),
-        ("[observation.extract]\nspeed = 1\n", r"unknown key \[observation.extract\] 'speed'"),
+        ("[feedback]\nmax_rmse_m = 'big'\n", r"feedback.max_rmse_m: must be a number"),
+        ("[observation.extract]\nspeed = 1\n", r"observation.extract.speed: unknown key"),
         ("[run\n", "invalid TOML"),
     ],
 )
@@ -115,7 +115,7 @@ def test_a_bad_config_file_names_the_file_and_the_key(tmp_path, text, message):
         ({}, "exactly one source"),
         ({"observation.frames": "f"}, "needs measured"),
         ({"observation.folder": "o", "observation.measured": "m.ply"}, "applies to a frames source only"),
-        ({"observation.folder": "o", "feedback.max_rmse_m": -1.0}, "max_rmse_m must be > 0"),
+        ({"observation.folder": "o", "feedback.max_rmse_m": -1.0}, "feedback.max_rmse_m: must be > 0"),
     ],
 )
 def test_inconsistent_settings_are_refused(tmp_path, changes, message):
@@ -129,9 +129,9 @@ def test_inconsistent_settings_are_refused(tmp_path, changes, message):
     ("sections", "recon", "message"),
     [
         ({"vlm": {"backend": "sim"}, "video": {"backend": "dashscope"}}, "da3", "needs the sim video"),
-        ({"video": {"backend": "sim"}}, "da3", r"need \[imagine.sim\] scenario"),
+        ({"video": {"backend": "sim"}}, "da3", r"imagine.sim.scenario: the sim backends need a scenario"),
         ({"video": {"backend": "dashscope"}}, "sim", "sim reconstruction re-creates simulated candidates"),
-        ({"video": {"backend": "magic"}}, "da3", "must be one of dashscope, diffusers, sim"),
+        ({"video": {"backend": "magic"}}, "da3", "unknown video backend 'magic'; choose one of: dashscope"),
     ],
 )
 def test_incoherent_backends_are_refused_before_anything_runs(tmp_path, sections, recon, message):

@@ -6,9 +6,12 @@ A config file may hold, all optional::
     candidates = 5         #   duration_s, resolution, prompt_limit, frame_interval_s,
                            #   max_frames, observation_frames
     [imagine.prompts]      # prompt overrides (tadreamer.imagine.prompt_set)
-    [imagine.vlm]          # backend, base_url, model, key_env (read by the CLI)
-    [imagine.video]        # backend, base_url, model (read by the CLI)
+    [imagine.vlm]          # backend, base_url, model, key_env; [imagine.vlm.options] the backend's own
+    [imagine.video]        # backend, base_url, model; [imagine.video.options] the backend's own
     [imagine.sim]          # scenario, width, height, hfov_deg, fps (the sim backends)
+
+Every table is a schema (:mod:`tadreamer.schema`); the backend names and their options are checked
+by the backend registry where the backends are chosen (docs/backends.md).
 
 Keys themselves never go in a file: only the *name* of the environment variable holding one.
 """
@@ -22,18 +25,55 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tadreamer.errors import ConfigError
 from tadreamer.imagine.prompt_set import PromptSet
 from tadreamer.imagine.video_prompt import DEFAULT_PROMPT_LIMIT
 from tadreamer.io.tomlfile import read_toml
+from tadreamer.schema import SettingError, parse_record, setting, unknown_key
 
-__all__ = ["BACKEND_SECTIONS", "ConfigFile", "ImagineConfig", "read_config_file"]
+__all__ = ["BACKEND_SECTIONS", "ConfigFile", "ImagineConfig", "imagine_from_table", "read_config_file"]
 
+
+@dataclass(frozen=True)
+class VlmSection:
+    """``[imagine.vlm]``: which VLM backend (the backend registry's names) and how to reach it."""
+
+    backend: str | None = setting(None, "VLM backend.", flag="--vlm-backend", metavar="{vlm}")
+    model: str | None = setting(None, "VLM model.", flag="--vlm-model", metavar="NAME")
+    base_url: str | None = setting(None, "OpenAI-compatible endpoint.", flag="--vlm-base-url", metavar="URL")
+    key_env: str | None = setting(
+        None, "Environment variable with the VLM's key.", flag="--vlm-key-env", metavar="NAME"
+    )
+    options: Mapping[str, Any] = setting(help="the backend's own settings (docs/backends.md)", factory=dict)
+
+
+@dataclass(frozen=True)
+class VideoSection:
+    """``[imagine.video]``: which image-to-video backend, its model and endpoint."""
+
+    backend: str | None = setting(None, "Video backend.", flag="--video-backend", metavar="{video}")
+    model: str | None = setting(None, "Video model.", flag="--video-model", metavar="NAME")
+    base_url: str | None = setting(None, "Video service endpoint.", flag="--video-base-url", metavar="URL")
+    options: Mapping[str, Any] = setting(help="the backend's own settings (docs/backends.md)", factory=dict)
+
+
+@dataclass(frozen=True)
+class SimSection:
+    """``[imagine.sim]``: the scenario the sim backends simulate and the sim video's camera."""
+
+    scenario: str | None = setting(
+        None, "The scenario the sim backends simulate.", flag="--scenario", metavar="NAME"
+    )
+    width: int | None = setting(None, "sim video width (px)", minimum=1)
+    height: int | None = setting(None, "sim video height (px)", minimum=1)
+    hfov_deg: float | None = setting(None, "sim camera hfov (°)", minimum=0.0, strict=True, maximum=179.0)
+    fps: float | None = setting(None, "sim video frame rate", minimum=0.0, strict=True)
+
+
+#: The backend tables of ``[imagine]`` and their schemas.
+SECTION_SCHEMAS: dict[str, type[Any]] = {"vlm": VlmSection, "video": VideoSection, "sim": SimSection}
 #: Sections the CLI reads and the keys each accepts.
 BACKEND_SECTIONS: dict[str, tuple[str, ...]] = {
-    "vlm": ("backend", "base_url", "model", "key_env"),
-    "video": ("backend", "base_url", "model"),
-    "sim": ("scenario", "width", "height", "hfov_deg", "fps"),
+    name: tuple(f.name for f in dataclasses.fields(cls)) for name, cls in SECTION_SCHEMAS.items()
 }
 
 
@@ -50,10 +90,12 @@ class ImagineConfig:
     ``max_frames`` of them, and at most ``observation_frames`` frames of the observation clip.
     """
 
-    candidates: int = 5
-    max_rounds: int = 3
-    seed: int = 0
-    budget_videos: int | None = None
+    candidates: int = setting(5, "Candidates per round.", minimum=1, flag="--candidates", metavar="N")
+    max_rounds: int = setting(3, "Rounds at most.", minimum=1, flag="--max-rounds", metavar="R")
+    seed: int = setting(0, "Root seed of the imagine stage.", minimum=0, flag="--seed", metavar="S")
+    budget_videos: int | None = setting(
+        None, "Videos generated at most.", minimum=1, flag="--budget-videos", metavar="N"
+    )
     duration_s: float = 5.0
     resolution: str = "720P"
     prompt_limit: int = DEFAULT_PROMPT_LIMIT
@@ -80,7 +122,7 @@ class ImagineConfig:
         ]
         for ok, name, problem in checks:
             if not ok:
-                raise ConfigError(f"imagine {name} {problem}, but got {getattr(self, name)!r}")
+                raise SettingError(f"imagine.{name}", f"{problem}, but got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -104,62 +146,36 @@ class ConfigFile:
 
 
 def read_config_file(path: str | Path | None) -> ConfigFile:
-    """Parse a TOML config's ``[imagine]`` tables (None: the defaults). Unknown keys are errors."""
+    """Parse a TOML config's ``[imagine]`` tables (None: the defaults). Unknown keys, wrong types
+    and values out of range are one error naming the file and the dotted key."""
     if path is None:
         return ConfigFile(None)
     p = Path(path)
-    data = read_toml(p, "config file")
-    table = data.get("imagine", {})
-    if not isinstance(table, dict):
-        raise ConfigError(f"{p}: [imagine] must be a table")
-    fields = {f.name: f for f in dataclasses.fields(ImagineConfig)}
-    settings: dict[str, Any] = {}
-    sections: dict[str, dict[str, Any]] = {}
-    prompts = PromptSet.default()
-    for key, value in table.items():
-        if key == "prompts":
-            if not isinstance(value, dict):
-                raise ConfigError(f"{p}: [imagine.prompts] must be a table")
-            prompts = prompts.with_overrides(value, config_file=p)
-        elif key in BACKEND_SECTIONS:
-            sections[key] = _section(p, key, value)
-        elif key in fields:
-            settings[key] = _typed(p, key, value, fields[key].type)
-        else:
-            known = ", ".join([*fields, "prompts", *BACKEND_SECTIONS])
-            raise ConfigError(f"{p}: unknown key [imagine] {key!r}; known keys: {known}")
+    return imagine_from_table(read_toml(p, "config file").get("imagine", {}), p)
+
+
+def imagine_from_table(table: Any, path: Path) -> ConfigFile:
+    """The ``[imagine]`` table of the config file ``path`` (already read)."""
     try:
-        config = ImagineConfig(**settings)
-    except ConfigError as exc:
-        raise ConfigError(f"{p}: {exc}") from None
-    return ConfigFile(p, config, prompts, sections)
-
-
-def _section(path: Path, name: str, value: Any) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise ConfigError(f"{path}: [imagine.{name}] must be a table")
-    allowed = BACKEND_SECTIONS[name]
-    for key in value:
-        if key not in allowed:
-            hint = (
-                " (keys come only from the environment: set key_env to the variable's name)"
-                if ("key" in key.lower() and key != "key_env")
-                else ""
-            )
-            raise ConfigError(
-                f"{path}: unknown key [imagine.{name}] {key!r}{hint}; known keys: {', '.join(allowed)}"
-            )
-    return dict(value)
-
-
-def _typed(path: Path, key: str, value: Any, annotation: Any) -> Any:
-    """Check a TOML value against the field's annotation (the dataclass annotations are strings)."""
-    text = str(annotation)
-    ok = (
-        (text.startswith("int") and isinstance(value, int) and not isinstance(value, bool))
-        or (text == "float" and isinstance(value, int | float) and not isinstance(value, bool))
-        or (text == "str" and isinstance(value, str))
-    )
-    if not ok:
-        raise ConfigError(f"{path}: [imagine] {key} must be {text.replace(' | None', '')}, got {value!r}")
-    return float(value) if text == "float" else value
+        if not isinstance(table, dict):
+            raise SettingError("imagine", "must be a table")
+        fields = {f.name for f in dataclasses.fields(ImagineConfig)}
+        settings: dict[str, Any] = {}
+        sections: dict[str, dict[str, Any]] = {}
+        prompts = PromptSet.default()
+        for key, value in table.items():
+            if key == "prompts":
+                if not isinstance(value, dict):
+                    raise SettingError("imagine.prompts", "must be a table")
+                prompts = prompts.with_overrides(value, config_file=path)
+            elif key in SECTION_SCHEMAS:
+                parse_record(SECTION_SCHEMAS[key], value, f"imagine.{key}")  # types and ranges
+                sections[key] = dict(value)
+            elif key in fields:
+                settings[key] = value
+            else:
+                raise unknown_key(f"imagine.{key}", [*fields, "prompts", *SECTION_SCHEMAS])
+        config = parse_record(ImagineConfig, settings, "imagine")
+    except SettingError as exc:
+        raise exc.at(path) from None
+    return ConfigFile(path, config, prompts, sections)

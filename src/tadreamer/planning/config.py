@@ -274,11 +274,12 @@ def _check_bounds(obj: Any, prefix: str) -> None:
 
 
 def robot_config_from_dict(
-    data: dict[str, Any], source: str = "robot config", prefix: str = ""
+    data: dict[str, Any], source: str | None = "robot config", prefix: str = ""
 ) -> RobotConfig:
     """Build a RobotConfig from nested dicts (TOML tables) through the shared schema
     (:func:`tadreamer.schema.parse_record`); errors are one :class:`SettingError` naming ``source``
-    (the file) and the dotted key under ``prefix`` (``plan.robot`` in a run config)."""
+    (the file; None: the caller adds it) and the dotted key under ``prefix`` (``plan.robot`` in a
+    run config)."""
     try:
         return parse_record(RobotConfig, data, prefix)
     except SettingError as exc:

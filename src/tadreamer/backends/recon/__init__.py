@@ -2,16 +2,16 @@
 
 ``da3`` (Depth Anything 3), ``navdreamer`` (π³ + MoGe-2, the NavDreamer baseline) and ``sim``
 (the simulator's imagination model; a simulation, labelled so). Registered in
-:data:`tadreamer.backends.BACKENDS` under the kind ``recon``; :func:`open_reconstructor` builds one
-by name from the CLI's options. Modules are imported only when asked for (torch stays unloaded).
+:data:`tadreamer.backends.registry.REGISTRY` under the kind ``recon``;
+:func:`open_reconstructor` builds one by name from the CLI's options. Modules are imported only
+when asked for (torch stays unloaded).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING
-
-from tadreamer.errors import ConfigError
 
 if TYPE_CHECKING:
     from tadreamer.reconstruct.protocols import Reconstructor
@@ -27,25 +27,13 @@ def open_reconstructor(
     device: str = "auto",
     process_res: int = 504,
 ) -> Reconstructor:
-    """The backend ``name`` with its weights loaded. ``model`` and ``weights`` apply to the model
+    """The backend ``name`` with its weights loaded (through the backend registry,
+    :func:`tadreamer.backends.registry.build_recon`). ``model`` and ``weights`` apply to the model
     backends (``model`` to da3 only); the sim backend takes neither."""
-    from tadreamer.backends import backend_class
+    from tadreamer.backends.registry import REGISTRY, build_recon
 
-    cls = backend_class("recon", name)
-    if name == "sim":
-        if model is not None or weights is not None:
-            raise ConfigError("the sim backend takes no --model or --weights (it re-creates the candidate)")
-        return cls()
-    if name == "navdreamer":
-        if model is not None:
-            raise ConfigError("--model selects a Depth Anything 3 model; the navdreamer backend has none")
-        return cls.load(device=device, weights=weights, process_res=process_res)
-    from tadreamer.backends.recon.da3 import DA3Options
-
-    options = DA3Options(
-        model=model or "da3-large",
-        weights=None if weights is None else Path(weights),
-        process_res=process_res,
-        device=device,
-    )
-    return cls.load(options)
+    spec = REGISTRY["recon"].get(name)
+    options = None
+    if spec is not None and "process_res" in {f.name for f in dataclasses.fields(spec.options)}:
+        options = dataclasses.replace(spec.options(), process_res=process_res)
+    return build_recon(name, model=model, weights=weights, device=device, options=options)
