@@ -109,10 +109,10 @@ def test_budget_stops_before_the_next_round(tmp_path, first_frame, small_config)
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--vlm-backend", "sim"], "it needs --video-backend sim"),
-        (["--video-backend", "sim"], "the sim backends need --scenario NAME"),
-        (["--scenario", "kfc"], "--scenario applies only to the sim backends"),
-        (["--video-backend", "cinema"], "--video-backend must be one of dashscope, diffusers, sim"),
+        (["--vlm-backend", "sim"], "--vlm-backend: the sim VLM judges from the ground truth"),
+        (["--video-backend", "sim"], "imagine.sim.scenario: the sim backends need a scenario (--scenario"),
+        (["--scenario", "kfc"], "--scenario: applies only to the sim backends"),
+        (["--video-backend", "cinema"], "--video-backend: unknown video backend 'cinema'; choose one of"),
         (
             ["--vlm-backend", "openai", "--video-backend", "sim", "--scenario", "kfc"],
             "set the environment variable OPENAI_API_KEY",
@@ -131,7 +131,10 @@ def test_budget_stops_before_the_next_round(tmp_path, first_frame, small_config)
             "set the environment variable MY_VLM_KEY",
         ),
         (["--video-backend", "sim", "--scenario", "moon"], "unknown scenario 'moon'"),
-        (["--video-backend", "diffusers", "--vlm-backend", "openai"], "needs --video-model FOLDER"),
+        (
+            ["--video-backend", "diffusers", "--vlm-backend", "openai"],
+            "imagine.video.model: the diffusers video backend needs a local pipeline folder (--video-model",
+        ),
     ],
 )
 def test_bad_backend_choices_are_one_clear_line(tmp_path, first_frame, args, message):

@@ -322,10 +322,12 @@ def choose(
             "the sim backends need a scenario (--scenario NAME; `tadreamer sim list`)",
         )
     if sim_table and not video.simulated:
-        raise SettingError(f"{prefix}.sim", "applies only to the sim backends (the video backend is not sim)")
+        where = "scenario" if scenario else next(iter(sim_table))
+        problem = "applies only to the sim backends (the video backend is not sim)"
+        raise SettingError(f"{prefix}.sim.{where}", problem)
     video_model = video_table.get("model")
     if "model" in video.needs and not video_model:
-        problem = f"the {video.name} video backend needs a local model folder"
+        problem = f"the {video.name} video backend needs a local pipeline folder (--video-model FOLDER)"
         raise SettingError(f"{prefix}.video.model", problem)
     video_base_url = video_table.get("base_url")
     if video_base_url and "base_url" not in video.takes:

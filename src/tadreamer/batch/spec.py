@@ -65,7 +65,6 @@ _PLACEHOLDER = re.compile(r"\{([a-z_]+)\}")
 #: Keys a batch sets itself (the run folder, the source, the seed), never an override.
 _RESERVED = {"out", "observation.folder", "observation.bag", "observation.frames", "observation.measured",
              "observation.instruction", "imagine.seed"}  # fmt: skip
-_RECON_ON_GPU = ("da3", "navdreamer")
 
 
 @dataclass(frozen=True)
@@ -132,12 +131,15 @@ class BatchSpec:
     gpus_per_run: float | None = None  # None: from each run's reconstruction backend and device
 
     def gpus_for(self, config: RunConfig, cluster_gpus: float) -> float:
-        """GPUs one run declares: ``gpus_per_run`` when given; else 1 for a da3/navdreamer
-        reconstruction on ``cuda``, or on ``auto`` where the cluster has a GPU; else 0."""
+        """GPUs one run declares: ``gpus_per_run`` when given; else 1 for a reconstruction backend
+        the registry says wants a GPU (da3, navdreamer) on ``cuda``, or on ``auto`` where the
+        cluster has a GPU; else 0."""
         if self.gpus_per_run is not None:
             return self.gpus_per_run
+        from tadreamer.backends.registry import backend_spec
+
         recon = config.reconstruct
-        if recon.backend not in _RECON_ON_GPU:
+        if not backend_spec("recon", recon.backend, "reconstruct.backend").gpu:
             return 0.0
         device = recon.device.lower()
         if device.startswith("cuda"):
@@ -310,9 +312,8 @@ def _expand(
 
 def _check_run(path: Path, run: RunSpec) -> None:
     """Build the run's config now (placeholders for the folders) so a bad key or a missing file is
-    reported before the first run starts, naming the run."""
-    from tadreamer.pipeline.backends import choose_backends
-
+    reported before the first run starts, naming the run: :meth:`RunConfig.validate` checks every
+    section (calibration method and options, robot, backends and their options)."""
     where = f"run {run.name}"
     if run.kind == "scenario":
         from tadreamer.sim.scenarios import list_scenarios
@@ -328,7 +329,6 @@ def _check_run(path: Path, run: RunSpec) -> None:
                 raise InputFileError(value, f"not found ({where}: {what} in {path})")
     try:
         config = run.run_config(Path("/nonexistent-batch-check") / run.name).validate()
-        choose_backends(config)
     except (ConfigError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: {where}: {exc}") from None
     for key, target in (("--robot", config.plan.robot), ("--weights", config.reconstruct.weights)):
@@ -340,9 +340,10 @@ def _check_run(path: Path, run: RunSpec) -> None:
 
 
 def _fields() -> dict[str, Any]:
-    """Every override key and its type: the run config's fields as dotted names."""
-    from tadreamer.imagine.config import BACKEND_SECTIONS, ImagineConfig
+    """Every override key and its type: the run config's settings as dotted names (the schema's)."""
+    from tadreamer.imagine.config import SECTION_SCHEMAS, ImagineConfig
     from tadreamer.pipeline import config as cfg
+    from tadreamer.schema import keys
 
     known: dict[str, Any] = {"cache": bool}
     for section, cls in (
@@ -353,13 +354,9 @@ def _fields() -> dict[str, Any]:
         ("plan", cfg.PlanSettings),
         ("report", cfg.ReportSettings),
         ("imagine", ImagineConfig),
+        *((f"imagine.{name}", schema) for name, schema in SECTION_SCHEMAS.items()),
     ):
-        hints = typing.get_type_hints(cls)
-        for f in dataclasses.fields(cls):
-            known[f"{section}.{f.name}"] = hints[f.name]
-    for section, keys in BACKEND_SECTIONS.items():
-        for key in keys:
-            known[f"imagine.{section}.{key}"] = str | int | float
+        known.update({key: hint for key, hint, _ in keys(cls, section)})
     return {k: v for k, v in known.items() if k not in _RESERVED}
 
 

@@ -3,24 +3,20 @@ selected video and its mode timeline (thin layer over :func:`tadreamer.imagine.l
 
 from __future__ import annotations
 
-import os
-from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from tadreamer.backends.registry import DEFAULT_KEY_ENV, DEFAULT_VLM_MODEL
 from tadreamer.cli.common import QuietOption, console, err_console, handle_errors, preflight
 
 if TYPE_CHECKING:
+    from tadreamer.backends.registry import BackendChoice
     from tadreamer.imagine.config import ConfigFile
     from tadreamer.imagine.loop import ObservationFrame
-    from tadreamer.imagine.protocols import VideoGenerator, VisionLanguageModel
     from tadreamer.imagine.records import ImagineEvent, ImagineResult
 
-DEFAULT_VLM_MODEL = "gpt-4o"
-DEFAULT_KEY_ENV = "OPENAI_API_KEY"
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".webp")
 
 _SUMMARY = (
@@ -183,7 +179,7 @@ def imagine_command(
     from tadreamer.imagine.config import read_config_file
     from tadreamer.imagine.loop import imagine
 
-    # 1. Settings: defaults < config file < flags.
+    # 1. Settings: defaults < config file < flags; the backends checked by the registry.
     settings = read_config_file(config)
     loop_config = settings.config.replace(
         candidates=candidates, max_rounds=max_rounds, seed=seed, budget_videos=budget_videos
@@ -206,7 +202,10 @@ def imagine_command(
     if force:
         artifacts.clear_outputs(out)
     # 3. Backends, then the loop.
-    vlm, video = _build_backends(choice, settings, loop_config.duration_s, cache=not no_cache)
+    from tadreamer.backends.registry import build_video, build_vlm
+
+    vlm = build_vlm(choice, cache=not no_cache)
+    video = build_video(choice, loop_config.duration_s, cache=not no_cache)
     if choice.implied_sim:
         err_console.print(
             f"[bold yellow]note:[/bold yellow] using the sim VLM (a scripted judge that reads ground-truth "
@@ -226,132 +225,42 @@ def imagine_command(
             prompts=settings.prompts,
             on_event=progress.event,
         )
-    _print(result, simulated="sim" in (vlm.name, video.name))
+    _print(result, simulated=choice.simulated)
 
 
 # --------------------------------------------------------------------------- backends
 
 
-@dataclass(frozen=True)
-class _Choice:
-    vlm: str
-    video: str
-    vlm_base_url: str | None
-    vlm_model: str
-    key_env: str
-    video_base_url: str | None
-    video_model: str | None
-    scenario: str | None
-    implied_sim: bool
+def _choose_backends(settings: ConfigFile, **flags: Any) -> BackendChoice:
+    """Flags over the config's [imagine.vlm]/[imagine.video]/[imagine.sim], checked by the backend
+    registry (:func:`tadreamer.backends.registry.choose`). Each flag is the schema's setting of the
+    same name (``--vlm-model`` is ``imagine.vlm.model``); an error names the flag when a flag gave
+    the value, else the config file and the key."""
+    from tadreamer.backends.registry import choose
+    from tadreamer.imagine.config import SECTION_SCHEMAS
+    from tadreamer.schema import SettingError, keys
 
-
-def _choose_backends(settings: ConfigFile, **flags: Any) -> _Choice:
-    """Flags over the config's [imagine.vlm]/[imagine.video]/[imagine.sim], checked for coherence."""
-    from tadreamer.errors import ConfigError
-
-    vlm_cfg, video_cfg, sim_cfg = settings.section("vlm"), settings.section("video"), settings.section("sim")
-
-    def pick(flag: str, table: Mapping[str, Any], key: str, default: Any = None) -> Any:
-        value = flags[flag]
-        return value if value is not None else table.get(key, default)
-
-    video = str(pick("video_backend", video_cfg, "backend", "dashscope"))
-    vlm_base_url = pick("vlm_base_url", vlm_cfg, "base_url")
-    key_env = str(pick("vlm_key_env", vlm_cfg, "key_env", DEFAULT_KEY_ENV))
-    vlm = pick("vlm_backend", vlm_cfg, "backend")
-    implied = vlm is None and video == "sim" and vlm_base_url is None and not os.environ.get(key_env)
-    vlm = "sim" if implied else str(vlm or "openai")
-    for kind, name, names in (("--vlm-backend", vlm, ("openai", "sim")), ("--video-backend", video, _VIDEO)):
-        if name not in names:
-            raise ConfigError(f"{kind} must be one of {', '.join(names)}, not {name!r}")
-    scenario = pick("scenario", sim_cfg, "scenario")
-    uses_sim = "sim" in (vlm, video)
-    if vlm == "sim" and video != "sim":
-        raise ConfigError(
-            "--vlm-backend sim judges from the ground truth of simulated candidates; "
-            "it needs --video-backend sim"
-        )
-    if uses_sim and not scenario:
-        raise ConfigError("the sim backends need --scenario NAME (see `tadreamer sim list`)")
-    if scenario and not uses_sim:
-        raise ConfigError("--scenario applies only to the sim backends (--video-backend sim)")
-    video_model = pick("video_model", video_cfg, "model")
-    video_base_url = pick("video_base_url", video_cfg, "base_url")
-    if video == "diffusers" and not video_model:
-        raise ConfigError("--video-backend diffusers needs --video-model FOLDER (a local diffusers pipeline)")
-    if video_base_url and video != "dashscope":
-        raise ConfigError("--video-base-url applies to --video-backend dashscope only")
-    return _Choice(
-        vlm=vlm,
-        video=video,
-        vlm_base_url=vlm_base_url,
-        vlm_model=str(pick("vlm_model", vlm_cfg, "model", DEFAULT_VLM_MODEL)),
-        key_env=key_env,
-        video_base_url=video_base_url,
-        video_model=video_model,
-        scenario=scenario,
-        implied_sim=implied,
-    )
-
-
-_VIDEO = ("dashscope", "diffusers", "sim")
-
-
-def _build_backends(
-    choice: _Choice, settings: ConfigFile, duration_s: float, *, cache: bool
-) -> tuple[VisionLanguageModel, VideoGenerator]:
-    """Construct both backends from the registry; real ones are wrapped in the content cache.
-
-    The sim backends are not cached: they cost nothing, are deterministic, and the cache would copy
-    a video without the simulation sidecar its judge and the reconstruction read.
-    """
-    from tadreamer.backends import backend_class
-
-    vlm: Any
-    video: Any
-    if choice.vlm == "sim":
-        vlm = backend_class("vlm", "sim")(choice.scenario)
-    else:
-        vlm = backend_class("vlm", "openai")(
-            choice.vlm_model, choice.vlm_base_url, api_key_env=choice.key_env
-        )
-    if choice.video == "sim":
-        video = backend_class("video", "sim")(choice.scenario, config=_sim_config(settings, duration_s))
-    elif choice.video == "diffusers":
-        video = backend_class("video", "diffusers")(choice.video_model)
-    else:
-        kwargs = {"model": choice.video_model} if choice.video_model else {}
-        if choice.video_base_url:
-            kwargs["base_url"] = choice.video_base_url
-        video = backend_class("video", "dashscope")(**kwargs)
-    if cache:
-        from tadreamer.backends.cache import CachedVideoGenerator, CachedVLM, ModelCache
-
-        store = ModelCache()
-        if vlm.name != "sim":
-            vlm = CachedVLM(vlm, store)
-        if video.name != "sim":
-            video = CachedVideoGenerator(video, store)
-    return vlm, video
-
-
-def _sim_config(settings: ConfigFile, duration_s: float) -> Any:
-    """The sim video's clip settings from [imagine.sim] (camera size, fps)."""
-    from tadreamer.errors import ConfigError
-    from tadreamer.sim.camera import CameraConfig
-    from tadreamer.sim.imagination import ImaginationConfig
-
-    table = settings.section("sim")
-    base = ImaginationConfig()
+    by_flag = {
+        f.metadata["flag"]: key
+        for name, cls in SECTION_SCHEMAS.items()
+        for key, _, f in keys(cls, f"imagine.{name}")
+        if f.metadata.get("flag")
+    }
+    tables: dict[str, dict[str, Any]] = {name: dict(settings.section(name)) for name in SECTION_SCHEMAS}
+    given: dict[str, str] = {}
+    for param, value in flags.items():
+        flag = "--" + param.replace("_", "-")
+        key = by_flag[flag]
+        if value is not None:
+            _, section, name = key.split(".")
+            tables[section][name] = value
+            given[key] = flag
     try:
-        camera = CameraConfig(
-            int(table.get("width", base.camera.width)),
-            int(table.get("height", base.camera.height)),
-            float(table.get("hfov_deg", base.camera.hfov_deg)),
-        )
-        return ImaginationConfig(camera=camera, fps=float(table.get("fps", base.fps)), duration_s=duration_s)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{settings.path}: [imagine.sim] {exc}") from None
+        return choose(tables["vlm"], tables["video"], tables["sim"], uses_recon=False)
+    except SettingError as exc:
+        if exc.key in given:
+            raise SettingError(given[exc.key], exc.problem) from None
+        raise exc.at(settings.path) from None
 
 
 # --------------------------------------------------------------------------- inputs

@@ -7,13 +7,14 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from tadreamer.backends.registry import REGISTRY
 from tadreamer.cli.common import QuietOption, console, handle_errors, preflight, spinner
 from tadreamer.errors import ConfigError, InputFileError, ValidationError
 
 if TYPE_CHECKING:
     from tadreamer.types import ModeTimeline
 
-BACKENDS_HELP = "da3 (Depth Anything 3) | navdreamer (π³ + MoGe-2 baseline) | sim (simulated videos only)"
+BACKENDS_HELP = " | ".join(f"{s.name} ({s.summary})" for s in REGISTRY["recon"].values())
 
 
 def register(app: typer.Typer) -> None:
@@ -67,16 +68,13 @@ def reconstruct_command(
 with the backend, fuses them into the first camera's frame and takes the camera centres as \
 waypoints, each with the mode of its frame's time in the --modes timeline.
     """
-    from tadreamer.backends import backend_names
-    from tadreamer.backends.recon import open_reconstructor
+    from tadreamer.backends.registry import backend_spec, build_recon
     from tadreamer.io.atomic import staged_directory
     from tadreamer.io.video import probe_video
     from tadreamer.reconstruct import reconstruct_video, write_reconstruct_outputs
 
     # 1. Cheap checks first: flags, the video, the timeline (before any model is loaded).
-    names = backend_names("recon")
-    if backend not in names:
-        raise ConfigError(f"--backend: unknown recon backend {backend!r}; choose one of: {', '.join(names)}")
+    spec = backend_spec("recon", backend, "--backend")
     if not (interval > 0 and interval < float("inf")):
         raise ConfigError(f"--interval must be > 0 s and finite, got {interval}")
     preflight(
@@ -86,13 +84,13 @@ waypoints, each with the mode of its frame's time in the --modes timeline.
     timeline = read_mode_timeline(modes, info.duration_s)
     # 2. The backend, then the stage.
     with spinner(f"loading the {backend} backend …", quiet=quiet):
-        reconstructor = open_reconstructor(backend, model=model, weights=weights, device=device)
+        reconstructor = build_recon(backend, model=model, weights=weights, device=device)
     with spinner(f"reconstructing {info.path.name} ({backend}) …", quiet=quiet):
         result = reconstruct_video(video, reconstructor, timeline=timeline, interval_s=interval)
     # 3. All four files or none.
     with staged_directory(out) as tmp:
         write_reconstruct_outputs(tmp, result)
-    label = " (simulated)" if result.source == "sim" else ""
+    label = " (simulated)" if spec.simulated else ""
     k, (h, w) = len(result.reconstruction), result.reconstruction.depth.shape[1:]
     sequence = " ".join("A" if m.value == "air" else "G" for m in result.waypoints.modes)
     console.print(

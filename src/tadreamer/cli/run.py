@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import inspect
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -19,8 +21,10 @@ _HELP = "\n\n".join(
     [
         _SUMMARY,
         "Settings come from --config (a TOML with \\[run], \\[observation], \\[imagine], \\[reconstruct], "
-        "\\[calibrate], \\[feedback], \\[plan], \\[report]: docs/pipeline.md); flags override it. The "
-        "effective config is printed on stderr and saved in OUT/run.json (secrets redacted).",
+        "\\[calibrate], \\[feedback], \\[plan], \\[report]: docs/pipeline.md); flags override it. The whole "
+        "config (every section, the backends and their options) is checked before any stage runs; "
+        "--check does only that and prints it resolved. The effective config is printed on stderr and "
+        "saved in OUT/run.json (secrets redacted).",
         "The observation is an observation folder (--observation DIR, from `tadreamer extract` or "
         "`tadreamer sim render`), a ROS bag (--bag FILE, extracted into OUT/observation) or a folder of "
         "images with a measured cloud (--frames DIR --measured CLOUD).",
@@ -40,131 +44,93 @@ _HELP = "\n\n".join(
 
 def register(app: typer.Typer) -> None:
     """Add ``run`` to ``app``."""
-    app.command("run", help=_HELP, short_help=_SUMMARY)(run_command)
+    app.command("run", help=_HELP, short_help=_SUMMARY)(handle_errors(_with_setting_flags(run_command)))
 
 
-@handle_errors
 def run_command(
-    config: Annotated[
-        Path | None,
-        typer.Option("--config", "-c", metavar="FILE", help="Run config TOML (docs/pipeline.md)."),
-    ] = None,
-    out: Annotated[
-        Path | None, typer.Option("--out", "-o", metavar="DIR", help="Run folder (\\[run] out).")
-    ] = None,
-    resume: Annotated[
-        bool,
-        typer.Option("--resume", help="Continue the run in OUT, skipping stages whose inputs are unchanged."),
-    ] = False,
-    observation: Annotated[
-        Path | None, typer.Option("--observation", metavar="DIR", help="An observation folder.")
-    ] = None,
-    bag: Annotated[Path | None, typer.Option("--bag", metavar="FILE", help="A ROS bag to extract.")] = None,
-    frames: Annotated[
-        Path | None, typer.Option("--frames", metavar="DIR", help="A folder of images (with --measured).")
-    ] = None,
-    measured: Annotated[
-        Path | None,
-        typer.Option("--measured", metavar="CLOUD", help="The measured metric cloud (with --frames)."),
-    ] = None,
-    instruction: Annotated[
-        str | None,
-        typer.Option("--instruction", metavar="TEXT", help="The instruction (replaces instruction.txt)."),
-    ] = None,
-    scenario: Annotated[
-        str | None, typer.Option("--scenario", metavar="NAME", help="The scenario the sim backends simulate.")
-    ] = None,
-    vlm_backend: Annotated[
-        str | None, typer.Option("--vlm-backend", metavar="openai|sim", help="VLM backend.")
-    ] = None,
-    vlm_model: Annotated[str | None, typer.Option("--vlm-model", metavar="NAME", help="VLM model.")] = None,
-    vlm_base_url: Annotated[
-        str | None, typer.Option("--vlm-base-url", metavar="URL", help="OpenAI-compatible endpoint.")
-    ] = None,
-    vlm_key_env: Annotated[
-        str | None,
-        typer.Option("--vlm-key-env", metavar="NAME", help="Environment variable with the VLM's key."),
-    ] = None,
-    video_backend: Annotated[
-        str | None, typer.Option("--video-backend", metavar="dashscope|diffusers|sim", help="Video backend.")
-    ] = None,
-    video_model: Annotated[
-        str | None, typer.Option("--video-model", metavar="NAME", help="Video model.")
-    ] = None,
-    recon_backend: Annotated[
-        str | None,
-        typer.Option("--recon-backend", metavar="da3|navdreamer|sim", help="Reconstruction backend."),
-    ] = None,
-    recon_model: Annotated[
-        str | None, typer.Option("--recon-model", metavar="NAME", help="DA3 model.")
-    ] = None,
-    weights: Annotated[
-        Path | None,
-        typer.Option("--weights", metavar="PATH", help="Reconstruction weights (file or folder)."),
-    ] = None,
-    device: Annotated[
-        str | None, typer.Option("--device", metavar="DEV", help="auto | cpu | cuda[:N] | mps.")
-    ] = None,
-    candidates: Annotated[
-        int | None, typer.Option("--candidates", metavar="N", min=1, help="Candidates per round.")
-    ] = None,
-    max_rounds: Annotated[
-        int | None, typer.Option("--max-rounds", metavar="R", min=1, help="Rounds at most.")
-    ] = None,
-    seed: Annotated[
-        int | None, typer.Option("--seed", metavar="S", min=0, help="Root seed of the imagine stage.")
-    ] = None,
-    budget_videos: Annotated[
-        int | None, typer.Option("--budget-videos", metavar="N", min=1, help="Videos generated at most.")
-    ] = None,
-    robot: Annotated[
-        Path | None, typer.Option("--robot", metavar="FILE", help="Robot TOML for the planner.")
-    ] = None,
-    no_feedback: Annotated[
-        bool,
-        typer.Option("--no-feedback", help="Plan on the selected video even when calibration rejects it."),
-    ] = False,
-    no_cache: Annotated[
-        bool, typer.Option("--no-cache", help="Call the models even when a cached reply exists.")
-    ] = False,
-    rerun: Annotated[
-        bool, typer.Option("--rerun", help="Also write OUT/run.rrd for the Rerun viewer (extra \\[viz]).")
-    ] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No config or progress on stderr.")] = False,
+    config: Path | None = None,
+    resume: bool = False,
+    check: bool = False,
+    quiet: bool = False,
+    **flags: Any,
 ) -> None:
+    """The run: the config file, the flags over it (dotted keys: :func:`run_flags`), then either
+    the check (``--check``: print the resolved config, exit 0) or the pipeline."""
     from tadreamer.pipeline import load_run_config
+    from tadreamer.pipeline.config import run_flags
 
-    settings = load_run_config(config).with_overrides(
-        out=out,
-        cache=False if no_cache else None,
-        **{
-            "observation.folder": observation,
-            "observation.bag": bag,
-            "observation.frames": frames,
-            "observation.measured": measured,
-            "observation.instruction": instruction,
-            "imagine.candidates": candidates,
-            "imagine.max_rounds": max_rounds,
-            "imagine.seed": seed,
-            "imagine.budget_videos": budget_videos,
-            "imagine.sim.scenario": scenario,
-            "imagine.vlm.backend": vlm_backend,
-            "imagine.vlm.model": vlm_model,
-            "imagine.vlm.base_url": vlm_base_url,
-            "imagine.vlm.key_env": vlm_key_env,
-            "imagine.video.backend": video_backend,
-            "imagine.video.model": video_model,
-            "reconstruct.backend": recon_backend,
-            "reconstruct.model": recon_model,
-            "reconstruct.weights": weights,
-            "reconstruct.device": device,
-            "plan.robot": robot,
-            "feedback.enabled": False if no_feedback else None,
-            "report.rerun": True if rerun else None,
-        },
-    )
+    overrides: dict[str, Any] = {}
+    for flag in run_flags():
+        value = flags.get(flag.param)
+        if flag.switch:
+            value = (not flag.default) if value else None
+        overrides[flag.key] = value
+    settings = load_run_config(config).with_overrides(**overrides)
+    if check:
+        check_run(settings)
+        return
     result = execute(settings, resume=resume, quiet=quiet)
     print_summary(result)
+
+
+def _with_setting_flags(func: Callable[..., None]) -> Callable[..., None]:
+    """``func`` with one typer option per run-config setting that declares a flag (the schema's,
+    :func:`tadreamer.pipeline.config.run_flags`), after its own options: typer reads the
+    signature, so no flag is written twice."""
+    from tadreamer.backends.registry import names
+    from tadreamer.pipeline.config import run_flags
+
+    own = [
+        _option("config", Path | None, None, "--config", "-c", metavar="FILE",
+                help="Run config TOML (docs/pipeline.md)."),
+        _option("resume", bool, False, "--resume",
+                help="Continue the run in OUT, skipping stages whose inputs are unchanged."),
+        _option("check", bool, False, "--check",
+                help="Validate the whole config (every section, the backends), print it resolved, "
+                "run no stage; exit 0 or 1."),
+        _option("quiet", bool, False, "--quiet", "-q", help="No config or progress on stderr."),
+    ]  # fmt: skip
+    generated = []
+    for flag in run_flags():
+        metavar = flag.metavar
+        if metavar and metavar.startswith("{"):  # a backend kind: its registered names
+            metavar = "|".join(names(metavar.strip("{}")))
+        if flag.switch:
+            generated.append(_option(flag.param, bool, False, *flag.names, help=flag.help))
+        else:
+            opts: dict[str, Any] = {"metavar": metavar, "help": flag.help}
+            if flag.kind is int and flag.minimum is not None:
+                opts["min"] = int(flag.minimum)
+            generated.append(_option(flag.param, flag.kind | None, None, *flag.names, **opts))
+
+    def command(**kwargs: Any) -> None:
+        func(**kwargs)
+
+    command.__signature__ = inspect.Signature([*own, *generated])  # type: ignore[attr-defined]
+    command.__doc__ = func.__doc__
+    return command
+
+
+def _option(name: str, kind: Any, default: Any, *decls: str, **info: Any) -> inspect.Parameter:
+    return inspect.Parameter(
+        name, inspect.Parameter.KEYWORD_ONLY, default=default,
+        annotation=Annotated[kind, typer.Option(*decls, **info)],
+    )  # fmt: skip
+
+
+def check_run(settings: RunConfig) -> None:
+    """``run --check``: the whole config validated as a run would (every section, the backends,
+    the files it names), printed resolved on stdout; nothing is written, no stage runs."""
+    from tadreamer.io.rundir import redact
+    from tadreamer.pipeline.backends import choose_backends
+
+    settings.validate()
+    check_sources(settings)
+    choice = choose_backends(settings)
+    data = {**redact(settings.to_dict()), "backends": choice.identity()}
+    typer.echo(json.dumps(data, indent=2, default=str))
+    simulated = " (simulated backends)" if choice.simulated else ""
+    err_console.print(f"config ok{simulated}: no stage was run", markup=False, highlight=False)
 
 
 # --------------------------------------------------------------------------- shared with `demo`

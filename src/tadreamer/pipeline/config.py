@@ -464,7 +464,7 @@ def _parse(p: Path, data: Mapping[str, Any]) -> RunConfig:
 class Flag:
     """A ``tadreamer run`` option made from a setting: ``key`` (dotted, as
     :meth:`RunConfig.with_overrides` takes it), its option names, value type (``bool``: a switch
-    that sets the opposite of the default), metavar and help."""
+    that sets the opposite of the default), metavar, help and the setting's minimum."""
 
     key: str
     names: tuple[str, ...]
@@ -472,6 +472,7 @@ class Flag:
     default: Any
     metavar: str | None
     help: str
+    minimum: float | None = None
 
     @property
     def switch(self) -> bool:
@@ -505,7 +506,6 @@ def run_flags() -> list[Flag]:
                 arms = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
                 names = tuple(f.metadata["flag"].split())
                 meta = f.metadata
-                flags.append(Flag(key, names, arms[0], f.default, meta.get("metavar"), meta.get("help", "")))
+                text, minimum = meta.get("help", ""), meta.get("minimum")
+                flags.append(Flag(key, names, arms[0], f.default, meta.get("metavar"), text, minimum))
     return flags
-
-
