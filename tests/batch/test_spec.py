@@ -62,7 +62,8 @@ def test_a_product_expands_every_combination(tmp_path):
 BAD = [
     ("invalid TOML", "[[runs]\nname = 1", "invalid TOML"),
     ("unknown table", "[stuff]\nx = 1\n" + TINY_SPEC, "unknown table [stuff]"),
-    ("unknown key", TINY_SPEC.replace('name = "broken"', 'name = "broken"\ncolour = "red"'), "'colour'"),
+    ("unknown key", TINY_SPEC.replace('name = "broken"', 'name = "broken"\ncolour = "red"'),
+     "colour: unknown key"),
     ("no runs", "[batch]\nbudget_videos = 3\n", "lists no runs"),
     ("two sources", TINY_SPEC.replace('name = "broken"', 'name = "broken"\nscenario = "kfc"'),
      "exactly one source"),
@@ -77,7 +78,7 @@ BAD = [
      "is set by the batch; use seeds"),
     ("repeated names", TINY_SPEC.replace('name = "broken"', 'name = "notice-seed0"'), "run names repeat"),
     ("a negative seed", TINY_SPEC.replace("seeds = [0, 1]", "seeds = [-1]"), "seeds must be integers >= 0"),
-    ("a bad budget", "[batch]\nbudget_videos = 0\n" + TINY_SPEC, "budget_videos must be an integer >= 1"),
+    ("a bad budget", "[batch]\nbudget_videos = 0\n" + TINY_SPEC, "batch.budget_videos: must be >= 1"),
     ("a missing observation", TINY_SPEC.replace('observation = "broken"', 'observation = "nowhere"'),
      "not found"),
 ]  # fmt: skip

@@ -185,9 +185,16 @@ def test_a_non_empty_folder_needs_resume(tiny, tmp_path):
         run_pipeline(tiny.config(tiny.source, other), resume=True)
 
 
-def test_a_failed_stage_is_reported_with_the_report_written(tiny, tmp_path):
+def test_a_failed_stage_is_reported_with_the_report_written(tiny, tmp_path, monkeypatch):
+    """A stage that fails (a bad config value cannot: it is refused before the first stage)."""
+    from tadreamer.errors import ValidationError
+
+    def magic(*args, **kwargs):
+        raise ValidationError("magic: the solver refused these clouds")
+
+    monkeypatch.setattr("tadreamer.calibration.calibrate", magic)
     run = tmp_path / "run"
-    bad = tiny.config(tiny.source, run, **{"calibrate.method": "magic"})
+    bad = tiny.config(tiny.source, run)
     with pytest.raises(PipelineError, match=r"failed: .*magic.*report: .*report\.html"):
         run_pipeline(bad)
     m = _manifest(run)

@@ -30,7 +30,8 @@ A run's ``overrides`` are the run config's keys as dotted names (``"plan.modes"`
 checked against the config's fields and types. A scenario run is the demo's (``tadreamer demo``):
 the scenario's simulated observation, the sim backends, the scenario's robot; its ``sim`` table
 sets the simulated camera (``width``, ``height``, ``fps``) and sensor (``tof_width``, ``tof_height``,
-``frames``). Everything it writes is labelled simulated.
+``frames``). Everything it writes is labelled simulated. ``[batch]`` and ``sim`` are schemas of
+:mod:`tadreamer.schema` (:class:`BatchSettings`, :class:`SimSettings`): errors name the key.
 """
 
 from __future__ import annotations
@@ -47,24 +48,46 @@ from typing import Any
 
 from tadreamer.errors import ConfigError, InputFileError
 from tadreamer.io.tomlfile import read_toml
+from tadreamer.schema import SettingError, parse_record, setting, unknown_key
 
 if typing.TYPE_CHECKING:
     from tadreamer.pipeline.config import RunConfig
 
-__all__ = ["SOURCES", "BatchSpec", "RunSpec", "load_spec"]
+__all__ = ["SOURCES", "BatchSettings", "BatchSpec", "RunSpec", "SimSettings", "load_spec"]
 
 #: A run's observation source: exactly one of these keys.
 SOURCES = ("scenario", "observation", "bag", "frames")
 _RUN_KEYS = (*SOURCES, "name", "measured", "instruction", "seeds", "config", "overrides", "sim")
-_BATCH_KEYS = ("budget_videos", "max_concurrent_videos", "videos_per_minute", "cpus_per_run", "gpus_per_run")
 _DEFAULT_KEYS = ("config", "overrides", "instruction", "seeds", "sim")
-_SIM_KEYS = {"width": int, "height": int, "fps": float, "hfov_deg": float,
-             "tof_width": int, "tof_height": int, "frames": int}  # fmt: skip
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _PLACEHOLDER = re.compile(r"\{([a-z_]+)\}")
 #: Keys a batch sets itself (the run folder, the source, the seed), never an override.
 _RESERVED = {"out", "observation.folder", "observation.bag", "observation.frames", "observation.measured",
              "observation.instruction", "imagine.seed"}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class BatchSettings:
+    """``[batch]``: the batch-wide limits and what each run declares to Ray."""
+
+    budget_videos: int | None = setting(None, "generations requested at most, all runs together", minimum=1)
+    max_concurrent_videos: int | None = setting(None, "remote generations in flight at once", minimum=1)
+    videos_per_minute: float | None = setting(None, "remote submissions a minute", minimum=0, strict=True)
+    cpus_per_run: float = setting(1.0, "CPUs each run declares", minimum=0, strict=True)
+    gpus_per_run: float | None = setting(None, "GPUs each run declares (unset: from its backend)", minimum=0)
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """A scenario run's ``sim`` table: the simulated camera and sensor (unset: the demo's)."""
+
+    width: int | None = setting(None, "camera width (px)", minimum=1, strict=True)
+    height: int | None = setting(None, "camera height (px)", minimum=1, strict=True)
+    fps: float | None = setting(None, "imagined clips' frame rate", minimum=0, strict=True)
+    hfov_deg: float | None = setting(None, "camera hfov (°)", minimum=0, strict=True)
+    tof_width: int | None = setting(None, "ToF width (px)", minimum=1, strict=True)
+    tof_height: int | None = setting(None, "ToF height (px)", minimum=1, strict=True)
+    frames: int | None = setting(None, "observation frames", minimum=1, strict=True)
 
 
 @dataclass(frozen=True)
@@ -163,8 +186,10 @@ def load_spec(path: str | Path) -> BatchSpec:
             isinstance(value, list) and all(isinstance(v, dict) for v in value)
         ):
             raise ConfigError(f"{p}: {key} must be an array of tables ([[{key}]])")
-    batch = dict(data.get("batch", {}))
-    _known(p, "[batch]", batch, _BATCH_KEYS)
+    try:
+        batch = parse_record(BatchSettings, data.get("batch", {}), "batch")
+    except SettingError as exc:
+        raise exc.at(p) from None
     defaults = dict(data.get("defaults", {}))
     _known(p, "[defaults]", defaults, _DEFAULT_KEYS)
     base = p.parent
@@ -187,13 +212,11 @@ def load_spec(path: str | Path) -> BatchSpec:
     spec = BatchSpec(
         path=p,
         runs=tuple(runs),
-        budget_videos=_number(p, "budget_videos", batch.get("budget_videos"), int, minimum=1),
-        max_concurrent_videos=_number(p, "max_concurrent_videos", batch.get("max_concurrent_videos"), int, 1),
-        videos_per_minute=_number(
-            p, "videos_per_minute", batch.get("videos_per_minute"), float, 0, strict=True
-        ),
-        cpus_per_run=_number(p, "cpus_per_run", batch.get("cpus_per_run", 1.0), float, 0, strict=True),
-        gpus_per_run=_number(p, "gpus_per_run", batch.get("gpus_per_run"), float, 0),
+        budget_videos=batch.budget_videos,
+        max_concurrent_videos=batch.max_concurrent_videos,
+        videos_per_minute=batch.videos_per_minute,
+        cpus_per_run=batch.cpus_per_run,
+        gpus_per_run=batch.gpus_per_run,
     )
     for run in spec.runs:
         _check_run(p, run)
@@ -424,7 +447,7 @@ def _typed(path: Path, where: str, key: str, value: Any, hint: Any, base: Path) 
 def _known(path: Path, where: str, table: Mapping[str, Any], keys: Sequence[str]) -> None:
     for key in table:
         if key not in keys:
-            raise ConfigError(f"{path}: {where}: unknown key {key!r}; known keys: {', '.join(keys)}")
+            raise ConfigError(f"{path}: {where}: {unknown_key(key, keys)}")
 
 
 def _string(path: Path, where: str, key: str, value: Any) -> str:
@@ -439,30 +462,9 @@ def _resolve(base: Path, value: str) -> Path:
 
 
 def _sim_table(path: Path, where: str, table: Any) -> dict[str, Any]:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{path}: {where}: sim must be a table ({', '.join(_SIM_KEYS)})")
-    out = {}
-    for key, value in table.items():
-        if key not in _SIM_KEYS:
-            raise ConfigError(f"{path}: {where}: unknown key sim.{key}; known keys: {', '.join(_SIM_KEYS)}")
-        out[key] = _number(
-            path, f"sim.{key}", value, _SIM_KEYS[key], 1 if _SIM_KEYS[key] is int else 0, strict=True
-        )
-    return out
-
-
-def _number(path: Path, key: str, value: Any, kind: type, minimum: float = 0, *, strict: bool = False) -> Any:
-    """``value`` as ``kind`` (int or float), at least ``minimum`` (above it when ``strict``); None passes."""
-    if value is None:
-        return None
-    ok = isinstance(value, int | float) and not isinstance(value, bool)
-    if kind is int:
-        ok = ok and isinstance(value, int)
-    if ok and (value < minimum or (strict and value <= minimum)):
-        ok = False
-    if not ok:
-        bound = f"> {minimum:g}" if strict else f">= {minimum:g}"
-        raise ConfigError(
-            f"{path}: {key} must be {'an integer' if kind is int else 'a number'} {bound}, got {value!r}"
-        )
-    return kind(value)
+    """The given keys of a ``sim`` table, checked (:class:`SimSettings`)."""
+    try:
+        record = parse_record(SimSettings, table, "sim")
+    except SettingError as exc:
+        raise ConfigError(f"{path}: {where}: {exc}") from None
+    return {key: getattr(record, key) for key in table}
