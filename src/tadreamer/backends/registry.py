@@ -321,6 +321,12 @@ def choose(
             f"{prefix}.sim.scenario",
             "the sim backends need a scenario (--scenario NAME; `tadreamer sim list`)",
         )
+    if simulated:
+        from tadreamer.sim.scenarios import list_scenarios
+
+        if scenario not in list_scenarios():
+            problem = f"unknown scenario {scenario!r}; expected one of: {', '.join(list_scenarios())}"
+            raise SettingError(f"{prefix}.sim.scenario", problem)
     if sim_table and not video.simulated:
         where = "scenario" if scenario else next(iter(sim_table))
         problem = "applies only to the sim backends (the video backend is not sim)"

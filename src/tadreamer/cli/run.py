@@ -58,6 +58,7 @@ def run_command(
     the check (``--check``: print the resolved config, exit 0) or the pipeline."""
     from tadreamer.pipeline import load_run_config
     from tadreamer.pipeline.config import run_flags
+    from tadreamer.schema import SettingError
 
     overrides: dict[str, Any] = {}
     for flag in run_flags():
@@ -66,6 +67,15 @@ def run_command(
             value = (not flag.default) if value else None
         overrides[flag.key] = value
     settings = load_run_config(config).with_overrides(**overrides)
+    given = {
+        f.key if "." in f.key else f"run.{f.key}": f.names[0]
+        for f in run_flags()
+        if overrides[f.key] is not None
+    }
+    try:
+        settings.validate()  # before anything is written; a value a flag gave names the flag
+    except SettingError as exc:
+        raise (SettingError(given[exc.key], exc.problem) if exc.key in given else exc) from None
     if check:
         check_run(settings)
         return
