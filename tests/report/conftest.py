@@ -22,8 +22,10 @@ _skipped = pytest.StashKey[list[str]]()
 
 @pytest.fixture(scope="session")
 def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A tiny run of the sim pipeline (48×36 camera, 2 candidates) with its report."""
+    """A tiny run of the sim pipeline (48×36 camera, 2 candidates) with its report, judged against
+    the scenario's truth as the CLI does."""
     from tadreamer.experiments.demo import demo_config
+    from tadreamer.experiments.verdict import sim_judge
     from tadreamer.pipeline import run_pipeline
     from tadreamer.sim.camera import CameraConfig
     from tadreamer.sim.observation import ObservationConfig, write_observation
@@ -35,7 +37,8 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     config = ObservationConfig(camera=CameraConfig(48, 36), tof=ToFConfig(width=64, height=48), frames=2)
     write_observation(get_scenario("notice"), source, config=config)
     camera = {"width": 48, "height": 36, "hfov_deg": 80.0, "fps": 4.0}
-    run_pipeline(demo_config("notice", source, root / "run", camera=camera, **{"imagine.candidates": 2}))
+    config = demo_config("notice", source, root / "run", camera=camera, **{"imagine.candidates": 2})
+    run_pipeline(config, judge=sim_judge(source))
     return root / "run"
 
 

@@ -31,6 +31,42 @@ def test_the_report_is_self_contained_and_has_every_section(finished_run):
     assert "MADE" in html and "MARDE" in html and "take-off" in html
 
 
+def test_a_simulated_run_states_its_ground_truth_verdict_and_the_status_follows_it(finished_run, tmp_path):
+    verdict = json.loads((finished_run / "run.json").read_text())["verdict"]
+    assert {"reached", "collision_free", "modes", "goal_error_m"} <= set(verdict)
+    assert verdict["source"] == "sim"
+    html = render_report(finished_run)
+    assert "Judged against the simulated scenario's ground truth" in html
+    assert f"{verdict['goal_error_m']:.2f} m" in html
+    shown = "goal reached" if verdict["success"] else "goal missed"
+    assert shown in html
+    # the same run, had it missed the goal: no green status
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    manifest = json.loads((run / "run.json").read_text())
+    manifest["verdict"] = {**verdict, "reached": False, "success": False, "goal_error_m": 2.46}
+    (run / "run.json").write_text(json.dumps(manifest))
+    missed = render_report(run)
+    assert "<span class='status missed'>goal missed</span>" in missed and "2.46 m" in missed
+    assert "status ok" not in missed and "status reached" not in missed
+
+
+def test_a_run_on_real_data_says_what_it_can_check(finished_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    manifest = json.loads((run / "run.json").read_text())
+    del manifest["verdict"]
+    manifest["decisions"] = [
+        {"stage": "feedback", "decision": "accepted-with-doubts", "candidate": "round-1/candidate-2",
+         "reason": "unobservable-axis in every candidate"}
+    ]  # fmt: skip
+    (run / "run.json").write_text(json.dumps(manifest))
+    html = render_report(run)
+    assert "planned end to the calibrated goal" in html and "length through unobserved space" in html
+    assert "length over imagined geometry only" in html and "no ground truth on real data" in html
+    assert "status doubt" in html and "Accepted with doubts" in html and "goal reached" not in html
+
+
 def test_a_run_that_stopped_early_still_gets_a_report_saying_so(finished_run, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)

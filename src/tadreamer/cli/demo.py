@@ -19,7 +19,9 @@ _HELP = "\n\n".join(
         "Renders the scenario's observation (`tadreamer sim render`, a 96×72 camera), then runs "
         "`tadreamer run` on it with the sim VLM (a scripted judge reading ground-truth labels), sim "
         "videos (Table I failure rates), sim reconstruction and the scenario's robot. Prints a summary "
-        f"table and the report's path. Default scenario: {DEFAULT_SCENARIO} (a barrier to fly over; its "
+        "table, the ground-truth verdict (goal reached, collision-free against the exact scene, modes "
+        "as expected: the terms of `tadreamer bench pipeline`) and the report's path. "
+        f"Default scenario: {DEFAULT_SCENARIO} (a barrier to fly over; its "
         "first round is rejected and corrected).",
         "Running it again on the same OUT resumes that run: every stage whose inputs are unchanged is "
         "skipped.",
@@ -47,7 +49,10 @@ def demo_command(
     rerun: Annotated[
         bool, typer.Option("--rerun", help="Also write OUT/run.rrd for the Rerun viewer (extra \\[viz]).")
     ] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No config or progress on stderr.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
+    show_config: Annotated[
+        bool, typer.Option("--show-config", help="Print the effective config on stderr (it is in run.json).")
+    ] = False,
 ) -> None:
     from tadreamer.cli.run import execute, print_summary
     from tadreamer.experiments.demo import demo_config, write_demo_observation
@@ -62,5 +67,5 @@ def demo_command(
         source = Path(tmp) / "observation"
         write_demo_observation(name, source, seed=seed)
         config = demo_config(name, source, target, seed=seed, **({"report.rerun": True} if rerun else {}))
-        result = execute(config, resume=resume, quiet=quiet)
+        result = execute(config, resume=resume, quiet=quiet, show_config=show_config)
     print_summary(result)

@@ -20,7 +20,7 @@ _HELP = "\n\n".join(
         _SUMMARY,
         "Settings come from --config (a TOML with \\[run], \\[observation], \\[imagine], \\[reconstruct], "
         "\\[calibrate], \\[feedback], \\[plan], \\[report]: docs/pipeline.md); flags override it. The "
-        "effective config is printed on stderr and saved in OUT/run.json (secrets redacted).",
+        "effective config is saved in OUT/run.json (secrets redacted); --show-config prints it on stderr.",
         "The observation is an observation folder (--observation DIR, from `tadreamer extract` or "
         "`tadreamer sim render`), a ROS bag (--bag FILE, extracted into OUT/observation) or a folder of "
         "images with a measured cloud (--frames DIR --measured CLOUD).",
@@ -130,7 +130,10 @@ def run_command(
     rerun: Annotated[
         bool, typer.Option("--rerun", help="Also write OUT/run.rrd for the Rerun viewer (extra \\[viz]).")
     ] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No config or progress on stderr.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
+    show_config: Annotated[
+        bool, typer.Option("--show-config", help="Print the effective config on stderr (it is in run.json).")
+    ] = False,
 ) -> None:
     from tadreamer.pipeline import load_run_config
 
@@ -163,33 +166,41 @@ def run_command(
             "report.rerun": True if rerun else None,
         },
     )
-    result = execute(settings, resume=resume, quiet=quiet)
+    result = execute(settings, resume=resume, quiet=quiet, show_config=show_config)
     print_summary(result)
 
 
 # --------------------------------------------------------------------------- shared with `demo`
 
 
-def execute(settings: RunConfig, *, resume: bool, quiet: bool) -> RunResult:
-    """Print the effective config (unless quiet), run with progress on a terminal, return the result."""
+def execute(settings: RunConfig, *, resume: bool, quiet: bool, show_config: bool = False) -> RunResult:
+    """Print the effective config (with ``show_config``), run with progress on a terminal (unless
+    quiet), judge a simulated observation against its truth, return the result; a failed run is
+    two lines on stderr and exit 1 (the details are in run.json and the report)."""
+    from tadreamer.cli.outcome import stop_on_failure
+    from tadreamer.experiments.verdict import sim_judge
     from tadreamer.io.rundir import redact
-    from tadreamer.pipeline import run_pipeline
+    from tadreamer.pipeline import PipelineError, run_pipeline
     from tadreamer.pipeline.backends import choose_backends
 
     settings.validate()
     check_sources(settings)
     choice = choose_backends(settings)
-    if not quiet:
+    if show_config:
         text = json.dumps(redact(settings.to_dict()), indent=2, default=str)
         err_console.print(f"effective config:\n{text}", markup=False, highlight=False)
-        if choice.implied_sim_vlm:
-            err_console.print(
-                "[bold yellow]note:[/bold yellow] the sim VLM (a scripted judge reading ground-truth "
-                f"labels) is used: sim video, no VLM endpoint, ${choice.key_env} unset.",
-                markup=True,
-            )
-    with Progress(enabled=not quiet) as progress:
-        return run_pipeline(settings, resume=resume, on_event=progress.event)
+    if not quiet and choice.implied_sim_vlm:
+        err_console.print(
+            "[bold yellow]note:[/bold yellow] the sim VLM (a scripted judge reading ground-truth "
+            f"labels) is used: sim video, no VLM endpoint, ${choice.key_env} unset.",
+            markup=True,
+        )
+    judge = sim_judge(settings.observation.folder)
+    try:
+        with Progress(enabled=not quiet) as progress:
+            return run_pipeline(settings, resume=resume, on_event=progress.event, judge=judge)
+    except PipelineError as exc:
+        raise stop_on_failure(exc) from None
 
 
 #: The flag of each observation path, for the message when one is missing.
@@ -305,3 +316,6 @@ def print_summary(result: RunResult) -> None:
         console.print(f"report: {result.report}", markup=False, highlight=False)
     if result.simulated:
         console.print("simulated: sim backends and/or a simulated observation, not a model's output")
+    from tadreamer.cli.outcome import print_verdict
+
+    print_verdict(result.verdict)

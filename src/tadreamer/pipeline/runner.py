@@ -15,7 +15,7 @@ crashed run keeps every finished artifact, and ``resume`` continues from there.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,7 +36,16 @@ REPORT = "report.html"
 
 
 class PipelineError(TadreamerError):
-    """A run stopped on an error; the message names the stage, the cause and the report."""
+    """A run stopped on an error; the message names the stage, the cause and the report.
+    ``reason`` is the cause alone, ``root`` the run folder, ``report`` its report (or None)."""
+
+    def __init__(
+        self, message: str, *, reason: str = "", root: Path | None = None, report: Path | None = None
+    ) -> None:
+        super().__init__(message)
+        self.reason = reason or message
+        self.root = root
+        self.report = report
 
 
 @dataclass(frozen=True)
@@ -52,6 +61,12 @@ class RunResult:
     metrics: Mapping[str, Any] = field(default_factory=dict)
     decisions: tuple[Mapping[str, Any], ...] = ()
     outcome: Mapping[str, Any] = field(default_factory=dict)  # run.json "result"
+    verdict: Mapping[str, Any] | None = None  # run.json "verdict" (a judge's, on simulated data)
+
+
+#: A judge of a finished (or failed) run folder against ground truth (the CLI passes the
+#: simulator's for a simulated observation; the pipeline never imports it): run.json "verdict".
+Judge = Callable[[Path], Mapping[str, Any]]
 
 
 def run_pipeline(
@@ -60,10 +75,13 @@ def run_pipeline(
     resume: bool = False,
     on_event: EventSink | None = None,
     backends: Mapping[str, Any] | None = None,
+    judge: Judge | None = None,
 ) -> RunResult:
     """Run (or ``resume``) the whole pipeline into ``config.out``; see the module docstring.
 
     ``backends`` may hold ready ``vlm``, ``video`` and ``recon`` objects (tests inject them).
+    ``judge``: called with the run folder once the stages are done (failed or not); its record is
+    run.json's ``verdict`` and the report's.
     Raises :class:`PipelineError` (a TadreamerError) when a stage fails, after the report is written.
     """
     # 1. The folder and the backend choice.
@@ -86,7 +104,7 @@ def run_pipeline(
     run.manifest["simulated"] = choice.simulated
     run.manifest["status"] = "running"
     run.manifest["decisions"] = []
-    for key in ("error", "result"):
+    for key in ("error", "result", "verdict"):
         run.manifest.pop(key, None)
     run.save()
     ctx = RunContext(run, config, parts, on_event)
@@ -120,6 +138,8 @@ def run_pipeline(
         run.manifest["timings"] = {
             name: entry.get("seconds") for name, entry in run.manifest.get("stages", {}).items()
         }
+        if judge is not None and status != "interrupted":
+            run.manifest["verdict"] = _verdict(judge, run.root)
         run.save()
         report = _write_report(ctx) if status != "interrupted" and config.report.html else None
         if status == "ok" and config.report.rerun:
@@ -127,7 +147,9 @@ def run_pipeline(
     stages = tuple(_stage_rows(ctx))
     if error is not None:
         where = f"; report: {report}" if report is not None else ""
-        raise PipelineError(f"run {config.out} failed: {error}{where}")
+        raise PipelineError(
+            f"run {config.out} failed: {error}{where}", reason=error, root=config.out, report=report
+        )
     return RunResult(
         config.out,
         status,
@@ -137,7 +159,16 @@ def run_pipeline(
         metrics,
         tuple(ctx.decisions),
         dict(run.manifest.get("result", {})),
+        run.manifest.get("verdict"),
     )
+
+
+def _verdict(judge: Judge, root: Path) -> dict[str, Any]:
+    """The judge's record; a judge that fails says so in the record (the run's outcome stands)."""
+    try:
+        return dict(judge(root))
+    except TadreamerError as exc:
+        return {"error": str(exc)}
 
 
 def _check_folder(out: Path, resume: bool) -> None:
@@ -189,6 +220,7 @@ def _write_report(ctx: RunContext) -> Path | None:
         "feedback": run.manifest.get("feedback", {}),
         "status": run.manifest.get("status"),
         "error": run.manifest.get("error"),
+        "verdict": run.manifest.get("verdict"),
     }
 
     def body(outputs: Any) -> Path:

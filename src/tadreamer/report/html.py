@@ -32,7 +32,8 @@ h1{font-size:1.6rem;margin:.5rem 0}h2{font-size:1.25rem;border-bottom:2px solid 
 margin-top:2rem}h3{font-size:1.05rem;margin:1.2rem 0 .4rem}
 .banner{background:#b00020;color:#fff;padding:.8rem 1.5rem;font-weight:600;font-size:1.05rem}
 .status{display:inline-block;padding:.15rem .6rem;border-radius:.3rem;color:#fff;font-weight:600}
-.ok{background:#2e7d32}.failed{background:#b00020}.running,.interrupted{background:#ef6c00}
+.ok,.reached{background:#2e7d32}.failed,.missed,.collides{background:#b00020}
+.running,.interrupted,.doubt,.planned{background:#ef6c00}.doubtful{color:#ef6c00;font-weight:600}
 table{border-collapse:collapse;margin:.4rem 0 1rem;font-size:.9rem;background:#fff}
 th,td{border:1px solid #ddd;padding:.3rem .55rem;text-align:left;vertical-align:top}
 th{background:#f0f0f0}td.num{text-align:right;font-variant-numeric:tabular-nums}
@@ -150,13 +151,15 @@ class _Run:
         )
         if instruction is None and (self.root / "observation" / "instruction.txt").is_file():
             instruction = (self.root / "observation" / "instruction.txt").read_text(encoding="utf-8").strip()
+        label, css = self.status()
         parts = [
             f"<h1>tadreamer run <code>{_e(self.root.name)}</code></h1>",
-            f"<p>Status: <span class='status {_e(status)}'>{_e(status)}</span> · created "
+            f"<p>Status: <span class='status {css}'>{_e(label)}</span> · run {_e(status)} · created "
             f"{_e(self.m.get('created', ''))} · updated {_e(self.m.get('updated', ''))}</p>",
         ]
         if self.m.get("error"):
             parts.append(f"<p class='invalid'>Error: {_e(self.m['error'])}</p>")
+        parts.append(self.outcome())
         parts.append("<h2>Instruction and navigation prompt</h2>")
         parts.append(f"<blockquote>{_e(instruction or '(none)')}</blockquote>")
         if prompt:
@@ -174,6 +177,85 @@ class _Run:
         else:
             parts.append("<p class='note'>The imagine stage wrote no navigation prompt.</p>")
         return "\n".join(parts)
+
+    def doubts(self) -> list[Mapping[str, Any]]:
+        """The decisions that accepted a candidate with doubts (taken again after rejections)."""
+        return [d for d in self.m.get("decisions", []) if d.get("decision") == "accepted-with-doubts"]
+
+    def status(self) -> tuple[str, str]:
+        """The status shown, and its CSS class: the ground-truth verdict where there is one (a
+        simulated run), else the run's status; a plan accepted with doubts says so."""
+        status = str(self.m.get("status", "unknown"))
+        verdict = self.m.get("verdict") or {}
+        if verdict and "error" not in verdict:
+            word = _verdict_status(verdict)
+            css = "reached" if word == "reached" else "missed"
+            return (f"goal {word}" if word in ("reached", "missed") else word), css
+        if status != "ok":
+            return status, status if status in ("failed", "running", "interrupted") else "failed"
+        if self.doubts():
+            return "planned, with doubts (not checked against truth)", "doubt"
+        return "planned (real data: not checked against truth)", "planned"
+
+    def outcome(self) -> str:
+        """What the run achieved: the ground-truth verdict (simulation), else what can be checked."""
+        parts = ["<h2>Outcome</h2>"]
+        verdict = self.m.get("verdict") or {}
+        if verdict.get("error"):
+            parts.append(f"<p class='invalid'>The run could not be judged: {_e(verdict['error'])}</p>")
+        elif verdict:
+            parts.append(_verdict_table(verdict))
+        for d in self.doubts():
+            parts.append(
+                f"<p class='doubtful'>Accepted with doubts: {_e(d.get('candidate', ''))} — "
+                f"{_e(d.get('reason', ''))}</p>"
+            )
+        checks = self._checkable()
+        if checks:
+            head = "What the run itself can check"
+            head += "" if verdict else " (no ground truth on real data)"
+            parts.append(f"<h3>{head}</h3>" + _table(["check", "value"], checks, (1,)))
+        if len(parts) == 1:
+            parts.append("<p class='note'>Nothing was planned, so there is nothing to check.</p>")
+        return "\n".join(parts)
+
+    def _checkable(self) -> list[list[str]]:
+        """Figures a run on real data can be checked by: the planned end against the calibrated
+        goal, the unobserved and imagined length, the waypoints' bounds (when calibrated with them)."""
+        doc = self._json("plan/trajectory.json")
+        waypoints = self._json("plan/waypoints.json") or self._json("calibrate/waypoints.json")
+        rows: list[list[str]] = []
+        if doc and doc.get("samples"):
+            end = np.asarray(doc["samples"][-1]["position"], dtype=float)
+            if waypoints and waypoints.get("waypoints"):
+                goal = np.asarray(waypoints["waypoints"][-1]["position"], dtype=float)
+                rows.append(
+                    [
+                        "planned end to the calibrated goal (last waypoint)",
+                        _num(float(np.linalg.norm(end - goal)), 2, " m"),
+                    ]
+                )
+            m = doc.get("metrics", {})
+            if "unobserved_length_m" in m:
+                rows.append(
+                    [
+                        "length through unobserved space",
+                        f"{_num(m['unobserved_length_m'], 2, ' m')} "
+                        f"({_num(100 * float(m.get('unobserved_fraction', 0.0)), 0, ' %')} of the path)",
+                    ]
+                )
+            if "imagined_length_m" in m:
+                rows.append(["length over imagined geometry only", _num(m["imagined_length_m"], 2, " m")])
+        bounds = [w.get("uncertainty_m") for w in (waypoints or {}).get("waypoints", [])]
+        bounds = [b for b in bounds if isinstance(b, int | float)]
+        if bounds:
+            rows.append(
+                [
+                    "waypoint bounds (uncertainty per waypoint)",
+                    f"{_num(min(bounds), 2)}–{_num(max(bounds), 2, ' m')}, last {_num(bounds[-1], 2, ' m')}",
+                ]
+            )
+        return rows
 
     def imagination(self) -> str:
         parts = ["<h2>Imagined candidate videos</h2>"]
@@ -441,6 +523,48 @@ class _Run:
             + _table(["package", "version"], [[_e(k), _e(v)] for k, v in versions.items()])
         )
         return "\n".join(parts)
+
+
+def _verdict_status(verdict: Mapping[str, Any]) -> str:
+    """One word (as :func:`tadreamer.experiments.verdict.verdict_status`, which a stage may not
+    import): ``reached``, else the first failed check; ``nothing planned`` without a trajectory."""
+    if verdict.get("goal_error_m") is None:
+        return "nothing planned"
+    for key, word in (("reached", "missed"), ("collision_free", "collides"), ("modes", "wrong modes")):
+        if not verdict.get(key):
+            return word
+    return "reached"
+
+
+def _yes(value: Any, yes: str, no: str) -> str:
+    if value is None:
+        return "<span class='note'>n/a</span>"
+    return f"<span class='valid'>{yes}</span>" if value else f"<span class='invalid'>{no}</span>"
+
+
+def _verdict_table(v: Mapping[str, Any]) -> str:
+    tol = v.get("goal_tolerance_m")
+    modes = "→".join(v.get("planned_modes") or []) or "none"
+    rows = [
+        [
+            "goal reached",
+            _yes(v.get("reached"), "yes", "no") + f" (within {_num(tol, 2, ' m')}, x–y and height)",
+        ],
+        ["goal error (trajectory end to the true goal)", _num(v.get("goal_error_m"), 2, " m")],
+        ["collision-free against the exact scene", _yes(v.get("collision_free"), "yes", "no")],
+        [
+            "mode sequence",
+            _yes(v.get("modes"), "as expected", "not as expected")
+            + f": {_e(modes)} (expected {_e('→'.join(v.get('expected_modes') or []))})",
+        ],
+    ]
+    if v.get("note"):
+        rows.append(["note", _e(v["note"])])
+    return (
+        "<p>Judged against the simulated scenario's ground truth "
+        f"(<code>{_e(v.get('scenario', ''))}</code>), as <code>tadreamer bench pipeline</code> does:</p>"
+        + _table(["ground truth", "result"], rows)
+    )
 
 
 def _three_frames(video: Path) -> list[np.ndarray] | None:
