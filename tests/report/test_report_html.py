@@ -67,6 +67,31 @@ def test_a_run_on_real_data_says_what_it_can_check(finished_run, tmp_path):
     assert "status doubt" in html and "Accepted with doubts" in html and "goal reached" not in html
 
 
+def test_a_failed_run_shows_every_attempts_geometry_and_numbers_rounds_through(finished_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    attempt = run / "feedback" / "attempt-1"
+    attempt.mkdir(parents=True)
+    for stage in ("reconstruct", "calibrate"):
+        shutil.move(run / stage, attempt / stage)
+    shutil.rmtree(run / "plan")
+    manifest = json.loads((run / "run.json").read_text())
+    manifest.update(status="failed", error="no candidate video could be grounded and planned")
+    manifest["feedback"]["attempts"][0]["verdict"] = "rejected"
+    manifest["feedback"]["attempts"][0]["reasons"] = ["plan-infeasible: segment 0 is blocked"]
+    corrective = run / "feedback" / "imagine-1"
+    shutil.copytree(run / "imagine", corrective)
+    manifest["feedback"]["corrective"] = [{"folder": "feedback/imagine-1"}]
+    (run / "run.json").write_text(json.dumps(manifest))
+    html = render_report(run)
+    assert "No video was calibrated and accepted in this run." in html
+    assert "attempt 1: " in html and "plan-infeasible: segment 0 is blocked" in html
+    assert "attempt 1: imagined and measured clouds before and after calibration" in html
+    rounds = re.findall(r"<h3>Round (\d+)", html)
+    assert rounds == [str(k) for k in range(1, len(rounds) + 1)] and len(rounds) >= 2  # not "Round 1" again
+    assert "corrective, from geometric feedback (feedback/imagine-1/round-1)" in html
+
+
 def test_a_run_that_stopped_early_still_gets_a_report_saying_so(finished_run, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)

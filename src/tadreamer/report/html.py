@@ -266,19 +266,26 @@ class _Run:
         tried: dict[str, Any] = {}
         for a in attempts:  # the last verdict of a candidate counts (a doubtful one may be taken again)
             tried[str(a.get("candidate"))] = a
-        accepted = next((str(a["candidate"]) for a in attempts if a.get("verdict") == "accepted"), None)
+        accepted = next(
+            (str(a["candidate"]) for a in attempts if str(a.get("verdict", "")).startswith("accepted")), None
+        )
         any_round = False
+        shown = 0  # rounds numbered through the run: a corrective round continues the count
         for folder, record in folders:
             if not record:
                 continue
-            if folder != "imagine":
-                parts.append(f"<h3>Corrective round from geometric feedback ({_e(folder)})</h3>")
             selection = record.get("selection") or {}
             for rnd in record.get("rounds", []):
                 any_round = True
+                shown += 1
                 fix = rnd.get("prompt", {}).get("fix") or ""
+                where = (
+                    ""
+                    if folder == "imagine"
+                    else f" — corrective, from geometric feedback ({_e(folder)}/round-{rnd['round']})"
+                )
                 parts.append(
-                    f"<h3>Round {rnd['round']}: {rnd.get('valid', 0)}/{len(rnd.get('candidates', []))} "
+                    f"<h3>Round {shown}{where}: {rnd.get('valid', 0)}/{len(rnd.get('candidates', []))} "
                     "valid</h3>"
                 )
                 if fix:
@@ -326,8 +333,15 @@ class _Run:
                 thumb = f"<img src='{uri}' alt='{_e(name)}: first, middle and last frame'>"
         extra = ""
         if attempt is not None:
-            extra = f"<br>geometric feedback: <b>{_e(attempt.get('verdict'))}</b>"
-            if attempt.get("reasons") and attempt.get("verdict") != "accepted":
+            verdict_word = str(attempt.get("verdict"))
+            doubtful = verdict_word == "accepted-with-doubts" or (
+                verdict_word == "accepted" and attempt.get("tolerated_doubts")
+            )
+            if doubtful:
+                extra = "<br>geometric feedback: <b class='doubtful'>accepted with doubts</b>"
+            else:
+                extra = f"<br>geometric feedback: <b>{_e(verdict_word)}</b>"
+            if attempt.get("reasons") and (doubtful or verdict_word != "accepted"):
                 extra += f" — {_e('; '.join(attempt['reasons']))}"
         cls = "card selected" if chosen else "card"
         return (
@@ -372,7 +386,16 @@ class _Run:
             parts.append("<p class='note'>No decision was recorded (the run stopped before calibration).</p>")
             return "\n".join(parts)
         rows = [
-            [_e(d.get("stage")), _e(d.get("decision")), _e(d.get("candidate", "")), _e(d.get("reason", ""))]
+            [
+                _e(d.get("stage")),
+                (
+                    f"<span class='doubtful'>{_e(d.get('decision'))}</span>"
+                    if "doubt" in str(d.get("decision"))
+                    else _e(d.get("decision"))
+                ),
+                _e(d.get("candidate", "")),
+                _e(d.get("reason", "")),
+            ]
             for d in decisions
         ]
         parts.append(_table(["stage", "decision", "candidate", "reason"], rows))
@@ -380,11 +403,43 @@ class _Run:
 
     def calibration(self) -> str:
         parts = ["<h2>Calibration: imagined against measured</h2>"]
-        metrics = self._json("calibrate/metrics.json")
-        calib = self._json("calibrate/calibration.json")
-        if not metrics or not calib:
+        accepted = self._calibration_block("", "the accepted attempt")
+        if accepted is None:
             parts.append("<p class='note'>No video was calibrated and accepted in this run.</p>")
-            return "\n".join(parts)
+        else:
+            parts.append(accepted)
+            metrics = self._json("calibrate/metrics.json") or {}
+            parts.append(self._depth(metrics))
+        attempts = {int(a.get("attempt", 0)): a for a in self.m.get("feedback", {}).get("attempts", [])}
+        folders = sorted(
+            (p for p in (self.root / "feedback").glob("attempt-*") if (p / "calibrate").is_dir()),
+            key=lambda p: int(p.name.split("-")[-1]) if p.name.split("-")[-1].isdigit() else 0,
+        )
+        if folders:
+            parts.append(
+                "<h3>Every other attempt (geometric feedback)</h3><p class='note'>Each candidate that was "
+                "reconstructed and calibrated but not used, with why.</p>"
+            )
+        for folder in folders:
+            number = int(folder.name.split("-")[-1]) if folder.name.split("-")[-1].isdigit() else 0
+            a = attempts.get(number, {})
+            why = "; ".join(a.get("reasons", [])) or _plan_failure(self.m, number)
+            title = (
+                f"attempt {number}: {a.get('candidate', '?')} — {a.get('verdict', 'not used')}"
+                + (f" ({why})" if why else "")
+            )
+            block = self._calibration_block(f"feedback/{folder.name}/", f"attempt {number}")
+            if block is not None:
+                parts.append(f"<h4>{_e(title)}</h4>" + block)
+        return "\n".join(parts)
+
+    def _calibration_block(self, prefix: str, what: str) -> str | None:
+        """The figures table and the clouds figure of the calibration under ``prefix``
+        (``""``: the run's own calibrate/; ``feedback/attempt-K/``: an attempt's), or None."""
+        metrics = self._json(f"{prefix}calibrate/metrics.json")
+        calib = self._json(f"{prefix}calibrate/calibration.json")
+        if not metrics or not calib:
+            return None
         from tadreamer.io.clouds import read_cloud
         from tadreamer.io.observation import read_observation
         from tadreamer.report.figures import figure_data_uri
@@ -394,13 +449,16 @@ class _Run:
         grounding = metrics.get("grounding", {})
         rows = [
             ["method", _e(metrics.get("method"))],
-            ["scale S* (x fwd, y left, z up)", _e(np.round(metrics.get("scale", []), 4).tolist())],
+            ["scale S* (x forward, y left, z up)", _e(np.round(metrics.get("scale", []), 4).tolist())],
             ["κ = s_y / s_x", _num(metrics.get("kappa"), 4)],
             ["rotation", _num(metrics.get("rotation_deg"), 2, "°")],
             ["translation (m)", _e(np.round(metrics.get("translation", []), 3).tolist())],
             ["trimmed RMSE", _num(metrics.get("rmse"), 4, " m")],
-            ["overlap", _num(metrics.get("overlap"), 3)],
-            ["iterations / converged", f"{metrics.get('iterations')} / {metrics.get('converged')}"],
+            ["overlap (share of matched points)", _num(metrics.get("overlap"), 3)],
+            [
+                "iterations / converged",
+                f"{metrics.get('iterations')} / {'yes' if metrics.get('converged') else 'no'}",
+            ],
             [
                 "points imagined / measured",
                 f"{metrics.get('imagined_points')} / {metrics.get('measured_points')}",
@@ -418,27 +476,27 @@ class _Run:
                 ),
             ],
         ]
-        parts.append(_table(["figure", "value"], rows))
+        parts = [_table(["figure", "value"], rows)]
         try:
-            imagined = read_cloud(self.root / "reconstruct" / "imagined.ply").points
+            imagined = read_cloud(self.root / f"{prefix}reconstruct" / "imagined.ply").points
             obs = read_observation(self.root / "observation")
             transform = ScaledTransform(calib["scale"], calib["rotation"], calib["translation"])
             fig = calibration_figure(
                 imagined,
                 obs.measured_in_start().points,
                 transform.apply(imagined),
-                summary=f"rmse {_num(metrics.get('rmse'), 3)} m, overlap {_num(metrics.get('overlap'), 2)}",
+                summary=f"{what}: RMSE {_num(metrics.get('rmse'), 3)} m, "
+                f"overlap {_num(metrics.get('overlap'), 2)}",
             )
             parts.append(
                 _img(
                     figure_data_uri(fig),
-                    "imagined and measured clouds before and after calibration",
+                    f"{what}: imagined and measured clouds before and after calibration",
                     "start frame: imagined (colour) over measured (black), top (x–y) and side (x–z) views",
                 )
             )
         except (TadreamerError, KeyError, ValueError) as exc:
             parts.append(f"<p class='invalid'>The clouds could not be drawn: {_e(exc)}</p>")
-        parts.append(self._depth(metrics))
         return "\n".join(parts)
 
     def _depth(self, metrics: Mapping[str, Any]) -> str:
@@ -523,6 +581,14 @@ class _Run:
             + _table(["package", "version"], [[_e(k), _e(v)] for k, v in versions.items()])
         )
         return "\n".join(parts)
+
+
+def _plan_failure(manifest: Mapping[str, Any], attempt: int) -> str:
+    """Why attempt ``attempt`` was not used when no calibration warning said so (its plan failed)."""
+    for d in manifest.get("decisions", []):
+        if d.get("attempt") == attempt and d.get("decision") not in ("accepted", "next-candidate"):
+            return str(d.get("reason", ""))
+    return ""
 
 
 def _verdict_status(verdict: Mapping[str, Any]) -> str:
