@@ -2,22 +2,33 @@
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.tadreamer-installed
+# Two stamps in the same venv: what the offline demo needs (the base dependencies, no torch, Ray or
+# DA3), and on top of it what the whole suite needs (the extras below and the DA3 wheel).
+DEMO_STAMP := $(VENV)/.tadreamer-demo
+STAMP := $(VENV)/.tadreamer-test
 
-.PHONY: test test-fast demo lint bench install install-da3 clean
+.PHONY: test test-fast demo lint bench install install-demo install-da3 clean
 
 # The Depth Anything 3 wheel, installed without its declared dependencies (see pyproject's [da3]).
 DA3_WHEEL := depth-anything-3==0.1.1
 
 # Re-install when the project's metadata changes; otherwise reuse the environment (idempotent).
-$(STAMP): pyproject.toml Makefile
+$(DEMO_STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e .
+	touch $(DEMO_STAMP)
+
+$(STAMP): $(DEMO_STAMP)
 	$(PY) -m pip install --quiet -e ".[test,px4,da3,ray]"
 	$(PY) -m pip install --quiet --no-deps "$(DA3_WHEEL)"
 	touch $(STAMP)
 
+# Everything the suite needs (make test does this first).
 install: $(STAMP)
+
+# Only what `make demo` needs.
+install-demo: $(DEMO_STAMP)
 
 # Depth Anything 3 into an existing environment: the [da3] extra, then the wheel with --no-deps.
 install-da3:
@@ -32,8 +43,9 @@ test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
 # The whole pipeline offline on a simulated scenario with the sim backends (no key, GPU or network);
-# prints a summary and the report's path. Run again, it resumes (every stage skipped).
-demo: $(STAMP)
+# prints a summary, the ground-truth verdict and the report's path. Run again, it resumes (every stage
+# skipped). Installs only the base dependencies (no torch, Ray or DA3).
+demo: $(DEMO_STAMP)
 	$(PY) -m tadreamer demo
 
 lint: $(STAMP)

@@ -309,9 +309,13 @@ def print_summary(result: RunResult) -> None:
             markup=False,
             highlight=False,
         )
-    for d in result.decisions:
+    from tadreamer.cli.outcome import short_reason
+
+    for d in result.decisions:  # one line each; the full reasons are in run.json and the report
         if d.get("decision") != "accepted":
-            console.print(f"decision: {d.get('decision')}: {d.get('reason')}", markup=False, highlight=False)
+            head = f"decision: {d.get('decision')}: "
+            reason = short_reason(str(d.get("reason")), max(40, console.width - len(head)))
+            console.print(head + reason, markup=False, highlight=False)
     if result.report is not None:
         console.print(f"report: {result.report}", markup=False, highlight=False)
     if result.simulated:

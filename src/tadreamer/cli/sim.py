@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -9,7 +10,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.table import Table
 
-from tadreamer.cli.common import QuietOption, console, handle_errors, preflight, spinner
+from tadreamer.cli.common import QuietOption, Steps, console, handle_errors, preflight
 
 if TYPE_CHECKING:
     from tadreamer.sim.imagination import Imagination
@@ -30,19 +31,13 @@ sim_app = typer.Typer(
 @handle_errors
 def list_command() -> None:
     """List the built-in scenarios with their instruction and expected modes."""
-    from tadreamer.sim.scenarios import get_scenario, list_scenarios
+    from tadreamer.cli.sim_catalog import CATALOG  # builds no scenario: listing stays instant
 
     table = Table(title="tadreamer sim scenarios (simulated)")
     for col in ("name", "setting", "modes", "instruction"):
         table.add_column(col, overflow="fold")
-    for name in list_scenarios():
-        s = get_scenario(name)
-        table.add_row(
-            name,
-            "indoor" if s.indoor else "outdoor",
-            " → ".join(m.value for m in s.expected_modes),
-            s.instruction,
-        )
+    for s in CATALOG:
+        table.add_row(s.name, "indoor" if s.indoor else "outdoor", " → ".join(s.modes), s.instruction)
     console.print(table)
 
 
@@ -98,15 +93,23 @@ with its sim sidecar) and its reconstruction (reconstruct/, through the reconstr
         raise ConfigError("--failure needs --imagine")
     preflight(folders={"--out": out}, force=force)
     candidate = spec = None
-    if imagine:
-        spec = CandidateSpec(scenario, seed=seed, failures=tuple(failure or ()))
-        with spinner(f"imagining a candidate for {scenario} (simulated) …", quiet=quiet):
+    steps = 2 if imagine else 1
+    with Steps(f"{scenario} (simulated)", total=steps, quiet=quiet) as progress:
+        if imagine:
+            spec = CandidateSpec(scenario, seed=seed, failures=tuple(failure or ()))
+            progress.advance(0, description=f"step 1/{steps}: imagining a candidate video for {scenario}")
+            started = time.perf_counter()
             candidate = simulate_from_spec(spec, render_video=True)
-    with spinner(f"rendering {scenario}: {frames} frames (simulated) …", quiet=quiet):
+            progress.advance(1)
+            progress.line(f"step 1/{steps}: candidate imagined in {time.perf_counter() - started:.1f} s")
+        progress.advance(0, description=f"step {steps}/{steps}: rendering {frames} frames, the ToF, odometry")
+        started = time.perf_counter()
         summary = write_observation(
             sc, out, seed=seed, config=ObservationConfig(frames=frames), force=force, imagination=candidate,
             candidate_spec=spec, extra_writer=None if candidate is None else _reconstruct_writer(candidate),
         )  # fmt: skip
+        progress.advance(1)
+        progress.line(f"step {steps}/{steps}: observation written in {time.perf_counter() - started:.1f} s")
     console.print(
         f"[bold]{scenario}[/bold] (simulated) → {summary.out}: {summary.files} files, "
         f"{summary.measured_points} measured points, {summary.tof_valid_pixels} valid ToF pixels"

@@ -224,10 +224,11 @@ def _detour(
     at take-off height above the higher of the two; or why there is none."""
     t = world.terrain
     grid = t.grid
-    la = int(t.cell_values(components, a.position[None, :2])[0])
-    lb = int(t.cell_values(components, b.position[None, :2])[0])
+    reach = robot.landing.search_radius
+    la = _ground_near(world, components, a.position, reach)
+    lb = _ground_near(world, components, b.position, reach)
     if not la or not lb:
-        return "a waypoint's cell has no room for the body"
+        return f"a waypoint has no ground with room for the body within {reach:g} m"
     if la == lb:
         return "both ends are on the same ground, but the body does not fit through the way between them"
     safe = robot.radius + robot.planner.safety_margin
@@ -274,6 +275,22 @@ def _detour(
     if middle is None:
         return "no free air above the block within the landing search radius"
     return takeoff, middle, landing
+
+
+def _ground_near(world: PlanningMap, components: np.ndarray, position: FloatArray, reach: float) -> int:
+    """The ground label of ``position``'s cell, else of the nearest labelled cell within ``reach``
+    m (x–y): a calibrated waypoint a little off its ground (beside an obstacle's margin, over a
+    gap) still names the ground it is on; 0 when there is none that near."""
+    t = world.terrain
+    label = int(t.cell_values(components, position[None, :2])[0])
+    if label:
+        return label
+    cells = np.argwhere(components > 0)
+    if len(cells) == 0:
+        return 0
+    d = np.linalg.norm(t.grid.center_of(cells) - position[None, :2], axis=1)
+    k = int(np.argmin(d))
+    return int(components[tuple(cells[k])]) if d[k] <= reach else 0
 
 
 def _on_ground(world: PlanningMap, xy: FloatArray, robot: RobotConfig) -> FloatArray:
