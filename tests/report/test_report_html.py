@@ -25,7 +25,9 @@ def test_the_report_is_self_contained_and_has_every_section(finished_run):
     sources = re.findall(r"<img src='([^']+)'", html)
     assert len(sources) >= 6 and all(s.startswith("data:image/png;base64,") for s in sources)
     assert not re.search(r"(src|href)=['\"]?(https?:|//|file:)", html)  # nothing fetched from anywhere
-    assert "<script" not in html
+    scripts = re.findall(r"<script([^>]*)>", html)
+    assert scripts == [" type='application/json' id='td3d-data'", ""]  # the 3D view's data and code, inline
+    assert "fetch(" not in html and "XMLHttpRequest" not in html and "import(" not in html
     prompt = json.loads((finished_run / "imagine" / "prompt.json").read_text())
     assert prompt["route"] in html.replace("&#x27;", "'")
     assert "MADE" in html and "MARDE" in html and "take-off" in html
@@ -125,4 +127,31 @@ def test_the_report_renders_in_chromium_without_errors_and_with_every_image(fini
     sections = driver.execute_script(
         "return Array.from(document.querySelectorAll('h2')).map(h => h.innerText)"
     )
-    assert "Trajectory" in sections and "Geometric feedback" in sections
+    assert "Trajectory" in sections and "Geometric feedback" in sections and "3D view" in sections
+    assert sections.index("Outcome") < sections.index("Imagined candidate videos")
+
+
+def test_the_3d_view_draws_and_rotates_in_chromium(finished_run, browser):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    driver = browser.driver
+    driver.get((finished_run / "report.html").resolve().as_uri())
+    assert driver.execute_script("return window.tadreamerViewer.layers") == 3  # imagined, measured, path
+    canvas = driver.find_element(By.ID, "td3d")
+    driver.execute_script("arguments[0].scrollIntoView()", canvas)
+    drawn = "return document.getElementById('td3d').toDataURL()"
+    blank = driver.execute_script(
+        "var c = document.createElement('canvas'); c.width = 960; c.height = 560;"
+        "var x = c.getContext('2d'); x.fillStyle = '#fff'; x.fillRect(0, 0, 960, 560); return c.toDataURL()"
+    )
+    before = driver.execute_script(drawn)
+    assert before != blank  # something is drawn
+    yaw = driver.execute_script("return window.tadreamerViewer.state.yaw")
+    ActionChains(driver).move_to_element(canvas).click_and_hold().move_by_offset(120, 40).release().perform()
+    assert driver.execute_script("return window.tadreamerViewer.state.yaw") != yaw
+    assert driver.execute_script(drawn) != before  # the drag rotated the view
+    driver.find_element(By.CSS_SELECTOR, "#td3d-box button[data-view='top']").click()
+    assert driver.execute_script("return window.tadreamerViewer.state.pitch") > 1.5
+    errors = [e for e in driver.get_log("browser") if e.get("level") in ("SEVERE", "ERROR")]
+    assert not errors, errors

@@ -64,10 +64,13 @@ def thumbnail_strip(frames: Sequence[NDArray[np.uint8]], height: int = 72) -> ND
 
 def timeline_figure(frames: NDArray[np.uint8], times: NDArray[np.float64], timeline: ModeTimeline) -> Figure:
     """The selected video's sampled frames in a row, over its mode timeline (ground/air, take-off
-    and landing times marked)."""
+    and landing times marked). The legend sits above the bar, off the data; labels near the end of
+    the clip are written leftwards so they stay inside the axis."""
     k = len(frames)
-    fig = Figure(figsize=(max(6.0, 1.6 * k), 2.9), layout="constrained")
-    grid = fig.add_gridspec(2, k, height_ratios=[3, 1])
+    fig = Figure(figsize=(max(6.0, 1.6 * k), 3.1))
+    grid = fig.add_gridspec(
+        2, k, height_ratios=[3, 1], left=0.02, right=0.98, top=0.9, bottom=0.2, hspace=0.7
+    )
     for i in range(k):
         ax = fig.add_subplot(grid[0, i])
         ax.imshow(frames[i])
@@ -82,20 +85,50 @@ def timeline_figure(frames: NDArray[np.uint8], times: NDArray[np.float64], timel
     for a, b, mode in zip(edges[:-1], edges[1:], [Mode.GROUND, Mode.AIR] * len(edges), strict=False):
         if b > a:
             bar.axvspan(a, b, color=MODE_COLOURS[mode], alpha=0.75)
+    end = timeline.duration_s
+
+    def mark(t: float, text: str) -> None:
+        right = t > 0.8 * end  # near the end: write leftwards, inside the axis
+        bar.annotate(
+            text, (t, 0.5), xytext=(-3 if right else 3, 0), textcoords="offset points", fontsize=8,
+            ha="right" if right else "left", va="center", color="k",
+        )  # fmt: skip
+
     for take, land in timeline.segments:
         bar.axvline(take, color="#d62728", lw=1.5)
-        bar.annotate("take-off", (take, 0.5), xytext=(3, 0), textcoords="offset points", fontsize=8)
+        mark(take, "take-off")
         if land is not None:
             bar.axvline(land, color="#d62728", lw=1.5, ls="--")
-            bar.annotate("landed", (land, 0.5), xytext=(3, 0), textcoords="offset points", fontsize=8)
-    bar.set(xlim=(0, timeline.duration_s), yticks=[], xlabel="video time (s)")
+            mark(land, "landed")
+    bar.set(xlim=(0, end), ylim=(0, 1), yticks=[], xlabel="video time (s)")
     bar.legend(
         handles=[Line2D([], [], color=c, lw=6, label=m.value) for m, c in MODE_COLOURS.items()],
-        loc="upper right",
+        loc="lower right",
+        bbox_to_anchor=(1.0, 1.02),
         fontsize=8,
         ncols=2,
+        frameon=False,
+        borderaxespad=0.0,
     )
     return fig
+
+
+#: Holes this many pixels or fewer from a value are filled from the nearest value, for display only:
+#: a cloud rendered into the ToF camera leaves a dot grid where its points are sparser than pixels.
+FILL_PX = 2.0
+
+
+def _masked(image: NDArray[np.floating], valid: NDArray[np.bool_]) -> np.ma.MaskedArray:
+    """``image`` as a masked image: holes within :data:`FILL_PX` of a value take the nearest one,
+    the rest are masked (drawn grey)."""
+    from scipy import ndimage
+
+    values = np.asarray(image, dtype=np.float64)
+    if not valid.any():
+        return np.ma.masked_array(values, mask=np.ones_like(valid))
+    distance, (ri, ci) = ndimage.distance_transform_edt(~valid, return_indices=True)
+    filled = values[ri, ci]
+    return np.ma.masked_array(filled, mask=distance > FILL_PX)
 
 
 def depth_error_figure(
@@ -105,31 +138,45 @@ def depth_error_figure(
     titles: tuple[str, str],
 ) -> Figure:
     """ToF depth, the imagined cloud's depth before and after calibration, and the absolute error
-    maps on the common valid pixels (the pixels MADE and MARDE average over)."""
-    fig = Figure(figsize=(11, 5.4), layout="constrained")
-    axes = fig.subplots(2, 3)
+    maps on the common valid pixels (the pixels MADE and MARDE average over). Masked images: holes
+    up to :data:`FILL_PX` pixels wide show the nearest value, pixels farther from any are grey."""
+    from matplotlib import colormaps
+
+    fig = Figure(figsize=(11, 5.4))
+    axes = fig.subplots(2, 3, gridspec_kw={"left": 0.01, "right": 0.9, "top": 0.93, "bottom": 0.02})
     valid_ref = reference > 0
     top = float(np.percentile(reference[valid_ref], 98)) if valid_ref.any() else 1.0
-    errors = [np.where(valid_ref & (d > 0), np.abs(d - reference), np.nan) for d in (before, after)]
-    finite = np.concatenate([e[np.isfinite(e)] for e in errors]) if errors else np.zeros(0)
+    common = [valid_ref & (d > 0) for d in (before, after)]
+    errors = [np.abs(np.asarray(d, dtype=np.float64) - reference) for d in (before, after)]
+    finite = np.concatenate([e[c] for e, c in zip(errors, common, strict=True)])
     err_top = float(np.percentile(finite, 98)) if finite.size else 1.0
+    depth_map = colormaps["viridis"].with_extremes(bad="0.85")
+    error_map = colormaps["magma"].with_extremes(bad="0.85")
     for ax, image, title in zip(
         axes[0],
         (reference, before, after),
         ("ToF depth (measured)", "imagined, before", "imagined, after"),
         strict=True,
     ):
-        shown = ax.imshow(np.where(image > 0, image, np.nan), cmap="viridis", vmin=0, vmax=top)
+        shown = ax.imshow(
+            _masked(image, image > 0), cmap=depth_map, vmin=0, vmax=top, interpolation="nearest"
+        )
         ax.set_title(title, fontsize=9)
         ax.set_axis_off()
-    fig.colorbar(shown, ax=axes[0].tolist(), shrink=0.8, label="depth (m)")
+    fig.colorbar(shown, cax=fig.add_axes((0.92, 0.55, 0.015, 0.36)), label="depth (m)")
     axes[1, 0].set_axis_off()
-    axes[1, 0].text(0.02, 0.5, "absolute depth error\non common valid pixels", fontsize=10, va="center")
-    for ax, error, title in zip(axes[1, 1:], errors, titles, strict=True):
-        shown = ax.imshow(error, cmap="magma", vmin=0, vmax=err_top)
+    axes[1, 0].text(
+        0.02, 0.5, "absolute depth error\non the common valid pixels\n(grey: no value; holes up to\n"
+        f"{FILL_PX:g} px filled for display)", fontsize=10,
+        va="center",
+    )  # fmt: skip
+    for ax, error, valid, title in zip(axes[1, 1:], errors, common, titles, strict=True):
+        shown = ax.imshow(
+            _masked(error, valid), cmap=error_map, vmin=0, vmax=err_top, interpolation="nearest"
+        )
         ax.set_title(title, fontsize=9)
         ax.set_axis_off()
-    fig.colorbar(shown, ax=axes[1].tolist(), shrink=0.8, label="|error| (m)")
+    fig.colorbar(shown, cax=fig.add_axes((0.92, 0.06, 0.015, 0.36)), label="|error| (m)")
     return fig
 
 
@@ -139,18 +186,31 @@ def _mode_lines(x: NDArray[np.float64], y: NDArray[np.float64], modes: tuple[Mod
 
 
 def trajectory_views_figure(
-    trajectory: Trajectory, map_points: NDArray[np.float64] | None, waypoints: Waypoints | None
+    trajectory: Trajectory,
+    map_points: NDArray[np.float64] | None,
+    waypoints: Waypoints | None,
+    *,
+    imagined: NDArray[np.bool_] | None = None,
+    goal: NDArray[np.float64] | None = None,
+    true_goal: NDArray[np.float64] | None = None,
 ) -> Figure:
     """Top (x–y) and side (x–z) views of the trajectory (``world``), coloured by mode, take-offs
-    and landings marked, over the measured map and the calibrated waypoints."""
+    and landings marked, over the measured map and the calibrated waypoints. ``imagined`` (N,)
+    marks samples over geometry known only from the imagination (drawn dashed and lighter);
+    ``goal`` is the calibrated goal (the last waypoint), ``true_goal`` the simulator's. The legend
+    sits below the views, off the data."""
     p = trajectory.position
-    fig = Figure(figsize=(12, 4.8), layout="constrained")
-    top, side = fig.subplots(1, 2)
+    fig = Figure(figsize=(12, 5.4))
+    top, side = fig.subplots(1, 2, gridspec_kw={"left": 0.06, "right": 0.99, "top": 0.93, "bottom": 0.24})
     for ax, (a, b), name in ((top, (0, 1), "top view (x–y)"), (side, (0, 2), "side view (x–z)")):
         if map_points is not None and len(map_points):
             drawn = subsample(np.asarray(map_points, dtype=np.float64), 30_000, seed=3)
             ax.scatter(drawn[:, a], drawn[:, b], s=0.5, c="0.6", linewidths=0, rasterized=True, zorder=1)
-        ax.add_collection(_mode_lines(p[:, a], p[:, b], trajectory.modes))
+        lines = _mode_lines(p[:, a], p[:, b], trajectory.modes)
+        if imagined is not None and imagined.any():
+            lines.set_linestyles([(0, (2, 2)) if im else "solid" for im in imagined[:-1]])
+            lines.set_alpha(None)
+        ax.add_collection(lines)
         if waypoints is not None and len(waypoints):
             w = waypoints.positions
             ax.scatter(w[:, a], w[:, b], s=26, facecolors="none", edgecolors="#ff7f0e", zorder=4)
@@ -159,18 +219,30 @@ def trajectory_views_figure(
                 marker, _ = _EVENTS[event]
                 ax.plot(p[i, a], p[i, b], marker, color="#d62728", ms=9, zorder=5)
         ax.plot(p[0, a], p[0, b], "o", color="k", ms=6, zorder=5)
-        ax.plot(p[-1, a], p[-1, b], "*", color="k", ms=11, zorder=5)
+        ax.plot(p[-1, a], p[-1, b], "s", color="k", ms=7, zorder=5)
+        if goal is not None:
+            ax.plot(goal[a], goal[b], "X", color="#ff7f0e", mec="k", ms=12, zorder=6)
+        if true_goal is not None:
+            ax.plot(true_goal[a], true_goal[b], "*", color="#9467bd", mec="k", ms=16, zorder=6)
         ax.set(xlabel=f"{'xyz'[a]} (m, world)", ylabel=f"{'xyz'[b]} (m)", title=name)
         ax.set_aspect("equal", adjustable="datalim")
         ax.autoscale_view()
     handles = [Line2D([], [], color=c, lw=2, label=m.value) for m, c in MODE_COLOURS.items()]
+    if imagined is not None and imagined.any():
+        handles.append(Line2D([], [], color="0.3", lw=2, ls=(0, (2, 2)), label="over imagined geometry only"))
     handles += [
         Line2D([], [], ls="", marker=m, color="#d62728", label=label) for m, label in _EVENTS.values()
     ]
     handles += [
         Line2D([], [], ls="", marker="o", color="k", label="start"),
-        Line2D([], [], ls="", marker="*", color="k", label="end"),
+        Line2D([], [], ls="", marker="s", color="k", label="planned end"),
         Line2D([], [], ls="", marker="o", mfc="none", mec="#ff7f0e", label="calibrated waypoints"),
     ]
-    top.legend(handles=handles, loc="best", fontsize=8)
+    if goal is not None:
+        handles.append(Line2D([], [], ls="", marker="X", color="#ff7f0e", mec="k", label="calibrated goal"))
+    if true_goal is not None:
+        handles.append(
+            Line2D([], [], ls="", marker="*", color="#9467bd", mec="k", ms=10, label="true goal (simulation)")
+        )
+    fig.legend(handles=handles, loc="lower center", ncols=min(6, len(handles)), fontsize=8, frameon=False)
     return fig

@@ -1,13 +1,15 @@
-"""The run report: one self-contained HTML file (figures embedded as base64 PNG, no scripts, no
-external resources) built from the files of a run directory.
+"""The run report: one self-contained HTML file (figures embedded as base64 PNG, one inline script
+for the rotatable 3D view, no external resources) built from the files of a run directory.
 
 Sections: a banner when any part was simulated; the instruction, the navigation prompt and the
 run's status; every imagine round with its candidates (thumbnails, verdicts, reasons); the
 selected video's frames over its mode timeline; the geometric-feedback decisions; the imagined
 cloud against the measured one before and after calibration (top and side views) with the
 calibration's figures; depth-error maps with MADE and MARDE (when the observation has a ToF depth
-image); the trajectory's top and side views by mode with take-offs and landings; metrics, timings,
-spend and versions. A stage that did not run leaves its section saying so.
+image); the trajectory's top and side views by mode with take-offs and landings, the calibrated
+and (in simulation) the true goal; a 3D view to rotate (:mod:`.viewer`); metrics, timings,
+spend and versions. The outcome comes first: the ground-truth verdict of a simulated run, or what
+a run on real data can check. A stage that did not run leaves its section saying so.
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ def render_report(run_root: str | Path) -> str:
         r.feedback(),
         r.calibration(),
         r.trajectory(),
+        r.view_3d(),
         r.metrics(),
         "</main>",
     ]
@@ -87,6 +90,8 @@ def _e(value: Any) -> str:
 
 
 def _num(value: Any, digits: int = 3, unit: str = "") -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
     if isinstance(value, int) and not isinstance(value, bool):
@@ -541,22 +546,100 @@ class _Run:
             doc = read_trajectory(self.root / "plan" / "trajectory.json")
             waypoints = read_waypoints(self.root / "plan" / "waypoints.json")
             obs = read_observation(self.root / "observation")
-            fig = trajectory_views_figure(doc.trajectory, obs.measured_in_world().points, waypoints)
+            samples = (self._json("plan/trajectory.json") or {}).get("samples", [])
+            imagined = np.array([bool(x.get("imagined")) for x in samples], dtype=bool)
+            goal = waypoints.positions[-1] if len(waypoints) else None
+            fig = trajectory_views_figure(
+                doc.trajectory,
+                obs.measured_in_world().points,
+                waypoints,
+                imagined=imagined if len(imagined) == len(doc.trajectory.position) else None,
+                goal=goal,
+                true_goal=self._true_goal(),
+            )
             parts.append(
                 _img(
                     figure_data_uri(fig),
                     "trajectory top and side views by mode",
-                    "world frame: ground (green) and air (blue) over the measured map; ▲ take-off, ▼ landing",
+                    "world frame: ground (green) and air (blue) over the measured map (grey); dashed where "
+                    "the path rests on imagined geometry only; ▲ take-off, ▼ landing, ✕ calibrated goal"
+                    + (", ★ true goal (simulation)" if self._true_goal() is not None else ""),
                 )
             )
             m = doc.metrics
-            keys = [
-                k for k in ("length_m", "duration_s", "takeoffs", "min_clearance_m", "energy_j") if k in m
+            rows = [
+                [label, _num(m[key], digits, unit)]
+                for key, label, digits, unit in _TRAJECTORY_METRICS
+                if key in m
             ]
-            parts.append(_table(["metric", "value"], [[_e(k), _num(m[k], 3)] for k in keys], (1,)))
+            parts.append(_table(["metric", "value"], rows, (1,)))
+            warnings = m.get("warnings") or []
+            if warnings:
+                parts.append(
+                    "<p class='doubtful'>Planner warnings:</p><ul>"
+                    + "".join(f"<li>{_e(w)}</li>" for w in warnings)
+                    + "</ul>"
+                )
         except (TadreamerError, KeyError, ValueError) as exc:
             parts.append(f"<p class='invalid'>The trajectory could not be drawn: {_e(exc)}</p>")
         return "\n".join(parts)
+
+    def view_3d(self) -> str:
+        """The measured map, the calibrated imagined cloud and the trajectory by mode, rotatable."""
+        from tadreamer.io.observation import read_observation
+        from tadreamer.report.plots import MODE_COLOURS
+        from tadreamer.report.viewer import Layer, viewer_html
+        from tadreamer.types import Mode
+
+        parts = ["<h2>3D view</h2>"]
+        try:
+            obs = read_observation(self.root / "observation")
+        except TadreamerError as exc:
+            parts.append(f"<p class='note'>No observation to show: {_e(exc)}</p>")
+            return "\n".join(parts)
+        layers = []
+        calib = self._json("calibrate/calibration.json")
+        ply = self.root / "reconstruct" / "imagined.ply"
+        if calib and ply.is_file():
+            from tadreamer.frames import transform_points
+            from tadreamer.io.clouds import read_cloud
+            from tadreamer.scaled_transform import ScaledTransform
+
+            try:
+                imagined = read_cloud(ply).points
+                transform = ScaledTransform(calib["scale"], calib["rotation"], calib["translation"])
+                world = transform_points(np.asarray(obs.T_world_start), transform.apply(imagined))
+                layers.append(Layer("imagined cloud, calibrated", world, "#ff9f4a"))
+            except (TadreamerError, KeyError, ValueError) as exc:
+                parts.append(f"<p class='invalid'>The imagined cloud could not be read: {_e(exc)}</p>")
+        layers.append(Layer("measured map", obs.measured_in_world().points, "#555555"))
+        doc = self._json("plan/trajectory.json")
+        if doc and doc.get("samples"):
+            samples = doc["samples"]
+            modes = [str(x.get("mode")) for x in samples]
+            colours = [MODE_COLOURS.get(Mode(m), "#000") if m in ("ground", "air") else "#000" for m in modes]
+            layers.append(
+                Layer(
+                    "trajectory (green ground, blue air; dashed: imagined only)",
+                    np.array([x["position"] for x in samples], dtype=float),
+                    MODE_COLOURS[Mode.AIR],
+                    kind="path",
+                    colors=colours[:-1],
+                    dashed=[bool(x.get("imagined")) for x in samples[:-1]],
+                )
+            )
+        parts.append(viewer_html(layers))
+        return "\n".join(parts)
+
+    def _true_goal(self) -> np.ndarray | None:
+        """The simulator's goal (the true route's end, ``world``) when the observation is simulated."""
+        route = self._json("observation/route_world.json")
+        if not route or not (self.root / "observation" / "scenario.json").is_file():
+            return None
+        try:
+            return np.asarray(route["waypoints"][-1]["position"], dtype=float)
+        except (KeyError, IndexError, TypeError):
+            return None
 
     def metrics(self) -> str:
         parts = ["<h2>Stages, timings, spend and versions</h2>"]
@@ -581,6 +664,21 @@ class _Run:
             + _table(["package", "version"], [[_e(k), _e(v)] for k, v in versions.items()])
         )
         return "\n".join(parts)
+
+
+#: The trajectory metrics the report shows: key, human name, digits, unit.
+_TRAJECTORY_METRICS = (
+    ("length_m", "length", 2, " m"),
+    ("duration_s", "duration", 1, " s"),
+    ("time_ground_s", "time on the ground", 1, " s"),
+    ("time_air_s", "time in the air", 1, " s"),
+    ("takeoffs", "take-offs", 0, ""),
+    ("landings", "landings", 0, ""),
+    ("min_clearance_m", "smallest clearance to the map", 2, " m"),
+    ("energy_j", "energy (estimate)", 0, " J"),
+    ("unobserved_length_m", "length through unobserved space", 2, " m"),
+    ("imagined_length_m", "length over imagined geometry only", 2, " m"),
+)
 
 
 def _plan_failure(manifest: Mapping[str, Any], attempt: int) -> str:

@@ -173,8 +173,9 @@ def calibration_figure(
     lo, hi = measured.min(axis=0), measured.max(axis=0)
     pad = 0.25 * np.maximum(hi - lo, 0.5)
     lo, hi = lo - pad, hi + pad
-    fig = Figure(figsize=(11, 8), layout="constrained")
-    axes = fig.subplots(2, 2)
+    fig = Figure(figsize=(11, 8))
+    margins = {"left": 0.07, "right": 0.99, "top": 0.9, "bottom": 0.07, "hspace": 0.3, "wspace": 0.15}
+    axes = fig.subplots(2, 2, gridspec_kw=margins)
     for row, (label, cloud) in enumerate(
         (("before (imagined as reconstructed)", imagined), ("after calibration", calibrated))
     ):
@@ -204,18 +205,27 @@ def calibration_figure(
                 rasterized=True,
                 label="measured",
             )
-            ax.set_xlim(lo[a], hi[a])
-            ax.set_ylim(lo[b], hi[b])
-            ax.set_aspect("equal", adjustable="box")
+            # the view box as data limits, widened to equal aspect: the axes fill their cell (no
+            # white bands beside them)
+            ax.update_datalim(np.array([[lo[a], lo[b]], [hi[a], hi[b]]]))
+            ax.margins(0.0)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.autoscale_view()
             names = "xyz"
             ax.set(
                 xlabel=f"{names[a]} (m, start frame)",
                 ylabel=f"{names[b]} (m)",
                 title=f"{label}: {'top' if col == 0 else 'side'} view",
             )
-            ax.legend(loc="upper right", fontsize=8, markerscale=12)
+    handles = [
+        Line2D([], [], ls="", marker="o", color=c, label=label)
+        for c, label in (
+            ("#d62728", "imagined, as reconstructed"), ("#1f77b4", "imagined, calibrated"), ("k", "measured")
+        )
+    ]  # fmt: skip
+    fig.legend(handles=handles, loc="upper right", ncols=3, fontsize=9, frameon=False)  # off the data
     if summary:
-        fig.suptitle(summary)
+        fig.suptitle(summary, x=0.02, ha="left")
     return fig
 
 
