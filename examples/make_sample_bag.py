@@ -5,7 +5,7 @@ camera and ToF models), not from a robot; the bag says so on ``/tadreamer/proven
 (std_msgs/String ``"sim: …"``), and ``tadreamer extract`` then labels its output
 ``"source": "sim"``. It is deterministic: the same arguments give the same messages.
 
-    python examples/make_sample_bag.py sample.bag                 # ROS 1
+    python examples/make_sample_bag.py sample.bag                 # ROS 1 (--force: replace it)
     python examples/make_sample_bag.py sample_ros2 --storage mcap # ROS 2 (sqlite3 is the default)
     tadreamer extract sample.bag --out obs/ --instruction "Go to the spot just behind the red box."
 
@@ -30,7 +30,10 @@ ground-truth transforms, so tests can check what ``extract`` recovers.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
+import os
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,10 +104,27 @@ def make_sample_bag(
     seed: int = 0,
     camera: CameraConfig | None = None,
     tof: ToFConfig | None = None,
+    force: bool = False,
 ) -> SampleBag:
-    """Write the sample bag to ``out`` (never over an existing path) and return its ground truth."""
+    """Write the sample bag to ``out`` and return its ground truth. An existing ``out`` is an
+    error, or with ``force`` replaced once the new bag is complete (written beside it first, so a
+    failure leaves the old one as it was)."""
     if not 1 <= frames <= 100:
         raise ValueError(f"frames must be in [1, 100], but got {frames}")
+    target = Path(out)
+    if force and (target.exists() or target.is_symlink()):
+        storage = storage or ("ros1" if target.suffix == ".bag" else None)
+        staged = target.with_name(f".{target.stem}.tmp-{os.getpid()}{target.suffix}")
+        _remove(staged)
+        try:
+            sample = make_sample_bag(
+                staged, storage=storage, scenario=scenario, frames=frames, seed=seed, camera=camera, tof=tof
+            )
+            _remove(target)
+            staged.rename(target)
+        finally:
+            _remove(staged)
+        return dataclasses.replace(sample, path=target)
     world = get_scenario(scenario)
     camera = camera or CameraConfig()
     tof = tof or ToFConfig()
@@ -169,6 +189,13 @@ def make_sample_bag(
     )
 
 
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
 def _field(name: str, offset: int, datatype: int) -> object:
     from tadreamer.io.ros_messages import PointFieldSpec
 
@@ -182,10 +209,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default="red-box-1", help="tadreamer sim scenario (default red-box-1)")
     parser.add_argument("--frames", type=int, default=5, help="images and clouds, 0.1 s apart (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the ToF noise (default 0)")
+    parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
     args = parser.parse_args(argv)
+    if not args.force and (args.out.exists() or args.out.is_symlink()):
+        print(f"error: {args.out}: exists; pass --force to replace it", file=sys.stderr)
+        return 1
     try:
         sample = make_sample_bag(args.out, storage=args.storage, scenario=args.scenario, frames=args.frames,
-                                 seed=args.seed)  # fmt: skip
+                                 seed=args.seed, force=args.force)  # fmt: skip
     except (TadreamerError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -40,9 +40,30 @@ def test_a_batch_runs_every_run_records_the_failure_and_goes_on(serial_batch):
     assert [i["runs"] for i in marker["invocations"]] == [RUN_NAMES]
 
 
-def test_a_finished_batch_run_again_skips_every_finished_run(serial_batch, tmp_path):
+def test_the_summary_fills_every_column_and_names_the_failed_checks(serial_batch):
+    markdown = (serial_batch.out / "summary.md").read_text(encoding="utf-8")
+    head, _, *rows = [line for line in markdown.splitlines() if line.startswith("|")]
+    assert "wall (s)" in head and "total (s)" not in head
+    for row in rows[1:]:  # the two finished runs: no empty cell (the report's seconds included)
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert all(cells), row
+    data = json.loads((serial_batch.out / "summary.json").read_text(encoding="utf-8"))
+    for r in data["records"][1:]:
+        failed = [k for k, v in r["checks"].items() if not v]
+        shown = "yes" if not failed else f"no (failed: {', '.join(failed)})"
+        assert f"| {r['name']} (sim) | ok | {shown} |" in markdown
+    assert "s wall for the batch" in markdown and markdown.count(" s wall") == 1  # one seconds figure
+
+
+def test_a_finished_batch_run_again_skips_every_finished_run(serial_batch, tmp_path, monkeypatch):
     import shutil
 
+    import tadreamer.batch.runs
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("a finished, unchanged run renders no scene when resumed")
+
+    monkeypatch.setattr(tadreamer.batch.runs, "render_scenario", no_render)
     out = tmp_path / "out"
     shutil.copytree(serial_batch.out, out)
     again = invoke("batch", str(serial_batch_spec(out)), "--out", str(out), "--workers", "1", "-q")

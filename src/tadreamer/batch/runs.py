@@ -5,6 +5,9 @@ simulated observation (into a temporary folder, as ``tadreamer demo`` does), run
 the run folder with the pipeline's own resume rules (a folder with a ``run.json`` is resumed: its
 unchanged stages are skipped), and returns a :class:`RunRecord` of plain data read from the run's
 ``run.json``. A run that fails is a record with its error, not an exception, so the batch goes on.
+A scenario run is judged by the pipeline against the scenario's truth (run.json ``verdict``); once
+it finished, ``batch-run.json`` in its folder holds the fingerprint of its spec, so resuming a batch whose
+runs all finished unchanged renders no scene at all (it only reads the run folders).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Any
 from tadreamer.batch.quota import RunQuota
 from tadreamer.batch.spec import RunSpec
 from tadreamer.errors import TadreamerError
+from tadreamer.io.atomic import write_json_atomic
 
 __all__ = ["RUNS", "RunRecord", "execute_run"]
 
@@ -78,6 +82,9 @@ def execute_run(run: RunSpec, root: str, quota: Any, budget_videos: int | None) 
     started = time.perf_counter()
     resumed = (out / "run.json").is_file()
     error, skipped = None, ()
+    if resumed and _finished_unchanged(run, out):  # nothing to do: no scene to render, no stage to check
+        every = tuple(json.loads((out / "run.json").read_text(encoding="utf-8")).get("stages") or {})
+        return _record(run, out, None, True, every, time.perf_counter() - started)
     quota.begin(run.name)  # slots an earlier attempt held (a lost worker) are free again
     try:
         with tempfile.TemporaryDirectory(prefix="tadreamer-batch-") as tmp:
@@ -86,11 +93,18 @@ def execute_run(run: RunSpec, root: str, quota: Any, budget_videos: int | None) 
                 observation = Path(tmp) / "observation"
                 render_scenario(run, observation)
             config = run.run_config(out, observation)
+            judge = None
+            if run.kind == "scenario":
+                from tadreamer.experiments.verdict import judge_sim_run
+
+                judge = judge_sim_run
             try:
                 result = run_pipeline(
-                    config, resume=resumed, backends={"budget": share, "video_slots": share}
+                    config, resume=resumed, backends={"budget": share, "video_slots": share}, judge=judge
                 )
                 skipped = tuple(name for name, state, _, _ in result.stages if state == "skipped")
+                if run.kind == "scenario":
+                    write_json_atomic(out / BATCH_RECORD, {"fingerprint": _fingerprint(run)})
             except TadreamerError as exc:
                 error = str(exc)
     finally:
@@ -121,6 +135,41 @@ def render_scenario(run: RunSpec, folder: Path) -> None:
     write_observation(get_scenario(run.source), folder, seed=run.seed or 0, config=config)
 
 
+#: The checks of a simulated run (run.json "verdict"; bench pipeline's terms).
+_CHECKS = ("reached", "collision_free", "modes")
+#: Beside a finished scenario run: the fingerprint of what it was run from (a resume compares it).
+BATCH_RECORD = "batch-run.json"
+
+
+def _fingerprint(run: RunSpec) -> str:
+    """The run's effective config (its folder and rendered observation named by placeholders: a
+    moved batch folder is the same batch) and the package's version: a scenario run with the same
+    fingerprint renders the same observation and runs the same stages."""
+    import hashlib
+
+    import tadreamer
+
+    config = run.run_config(Path("<run>"), Path("<run>") / "observation").to_dict()
+    text = json.dumps({"version": tadreamer.__version__, "config": config}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _finished_unchanged(run: RunSpec, out: Path) -> bool:
+    """A scenario run that finished ``ok`` from the same spec and version, with every file its
+    stages recorded still there: resuming it would render the scene only to skip every stage."""
+    if run.kind != "scenario":
+        return False
+    try:
+        manifest = json.loads((out / "run.json").read_text(encoding="utf-8"))
+        recorded = json.loads((out / BATCH_RECORD).read_text(encoding="utf-8")).get("fingerprint")
+    except (OSError, ValueError, AttributeError):
+        return False
+    if manifest.get("status") != "ok" or recorded != _fingerprint(run):
+        return False
+    outputs = [rel for entry in (manifest.get("stages") or {}).values() for rel in entry.get("outputs") or {}]
+    return all((out / rel).is_file() for rel in outputs)
+
+
 def _record(
     run: RunSpec,
     out: Path,
@@ -136,11 +185,20 @@ def _record(
     if error is not None and status in ("ok", "running"):
         status = "failed"
     checks: dict[str, bool] = {}
+    verdict = manifest.get("verdict") or {}
     if run.kind == "scenario" and status == "ok" and error is None:
-        from tadreamer.experiments.pipeline_bench import BenchOptions, judge_run
+        if all(isinstance(verdict.get(k), bool) for k in _CHECKS):
+            checks = {k: bool(verdict[k]) for k in _CHECKS}  # the pipeline's judge, in run.json
+        else:
+            from tadreamer.experiments.pipeline_bench import BenchOptions, judge_run
 
-        checks, _ = judge_run(run.source, out, BenchOptions())
-    stage_s = {k: float(v) for k, v in (manifest.get("timings") or {}).items() if isinstance(v, int | float)}
+            checks, _ = judge_run(run.source, out, BenchOptions())
+    stages = manifest.get("stages") or {}  # every stage's seconds, the report's included
+    stage_s = {
+        k: float(v["seconds"])
+        for k, v in stages.items()
+        if isinstance(v, dict) and isinstance(v.get("seconds"), int | float)
+    }
     return RunRecord(
         name=run.name,
         status=status,

@@ -85,23 +85,22 @@ class BatchSummary:
         return data
 
     def to_markdown(self) -> str:
-        """One row per run: status, success, spend, the time of every stage, total, error."""
+        """One row per run: status, success (and which checks failed), spend, the time of every
+        stage (``skipped`` for a stage this invocation did not run), the run's wall time, error."""
         head = ["run", "status", "success", "videos", "video s", "VLM tokens", *[f"{s} (s)" for s in STAGES]]
-        lines = ["| " + " | ".join([*head, "total (s)", "error"]) + " |", "|" + "---|" * (len(head) + 2)]
+        lines = ["| " + " | ".join([*head, "wall (s)", "error"]) + " |", "|" + "---|" * (len(head) + 2)]
         for r in self.records:
             tokens = int(r.spend.get("input_tokens", 0)) + int(r.spend.get("output_tokens", 0))
-            checks = "" if not r.checks else f" ({sum(r.checks.values())}/{len(r.checks)} checks)"
-            success = "" if r.status == "not run" else ("yes" if r.success else "no") + checks
             cells = [
                 r.name + (" (sim)" if r.simulated else ""),
                 r.status + (f", {r.attempts} attempts" if r.attempts > 1 else ""),
-                success,
+                _success(r),
                 str(int(r.spend.get("generations", 0))),
                 f"{float(r.spend.get('video_seconds', 0)):.0f}",
                 str(tokens),
-                *[_seconds(r.stage_s.get(s)) for s in STAGES],
-                _seconds(sum(r.stage_s.values()) if r.stage_s else None),
-                _cell_text(r.error or ""),
+                *[_stage_cell(r, s) for s in STAGES],
+                "" if r.status == "not run" else _seconds(r.seconds),
+                _cell_text(r.error or ("—" if r.status == "ok" else "")),
             ]
             lines.append("| " + " | ".join(cells) + " |")
         spend = self.spend()
@@ -113,7 +112,7 @@ class BatchSummary:
             f"{int(spend['cache_hits'])} cache hits), {int(spend['input_tokens'])} VLM tokens in, "
             f"{int(spend['output_tokens'])} out.",
             f"{self.executor}; {self.machine}; load average {self.load[0]:.1f} at the start; "
-            f"{self.seconds:.0f} s wall; {self.started_utc}"
+            f"{self.seconds:.1f} s wall for the batch; {self.started_utc}"
             + ("" if self.finished else "; not finished (stopped, or still running)")
             + ".",
         ]
@@ -123,6 +122,11 @@ class BatchSummary:
                 f"before this invocation, {self.quota.get('granted', 0)} granted in it, "
                 f"{self.quota.get('left')} left."
             )
+        lines.append(
+            "wall (s): each run's whole time in its worker in this invocation (rendering a scenario's "
+            "observation, checking and skipping unchanged stages, judging included), so it exceeds the sum "
+            "of the stage columns; a stage column says skipped when this invocation did not run it."
+        )
         if any(r.simulated for r in self.records):
             lines.append(
                 "Runs marked (sim) are simulated (sim backends, tadreamer.sim): not a model's output."
@@ -140,6 +144,24 @@ def write_summary(out: Path, summary: BatchSummary) -> None:
             out / SUMMARY_MD: summary.to_markdown(),
         }
     )
+
+
+def _success(r: RunRecord) -> str:
+    """``yes``, ``no (failed: reached, modes)``, ``no`` (failed run), or empty (not run)."""
+    if r.status == "not run":
+        return ""
+    if r.success:
+        return "yes"
+    failed = [k for k, v in r.checks.items() if not v]
+    if failed:
+        return f"no (failed: {', '.join(failed)})"
+    return "no (not planned)" if r.status != "ok" else "no"
+
+
+def _stage_cell(r: RunRecord, stage: str) -> str:
+    if stage in r.skipped:
+        return "skipped"
+    return _seconds(r.stage_s.get(stage))
 
 
 def _seconds(value: float | None) -> str:

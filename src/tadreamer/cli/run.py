@@ -292,8 +292,8 @@ def print_summary(result: RunResult) -> None:
     table = Table(title=title)
     for col, justify in (("stage", "left"), ("status", "left"), ("seconds", "right")):
         table.add_column(col, justify=justify)  # type: ignore[arg-type]
-    for name, status, seconds, _ in result.stages:
-        table.add_row(name, status, "" if seconds is None else f"{seconds:.1f}")
+    for name, status, seconds, _ in result.stages:  # a skipped stage took no time now
+        table.add_row(name, status, "" if seconds is None or status == "skipped" else f"{seconds:.1f}")
     console.print(table)
     m = result.metrics
     chosen = result.outcome.get("candidate")
