@@ -15,7 +15,7 @@ from typing import Any
 
 from tadreamer.batch.runs import RunRecord
 
-__all__ = ["STAGES", "SUMMARY_JSON", "SUMMARY_MD", "BatchSummary", "write_summary"]
+__all__ = ["STAGES", "SUMMARY_JSON", "SUMMARY_MD", "BatchSummary", "success_text", "write_summary"]
 
 SUMMARY_JSON = "summary.json"
 SUMMARY_MD = "summary.md"
@@ -94,7 +94,7 @@ class BatchSummary:
             cells = [
                 r.name + (" (sim)" if r.simulated else ""),
                 r.status + (f", {r.attempts} attempts" if r.attempts > 1 else ""),
-                _success(r),
+                success_text(r),
                 str(int(r.spend.get("generations", 0))),
                 f"{float(r.spend.get('video_seconds', 0)):.0f}",
                 str(tokens),
@@ -146,7 +146,7 @@ def write_summary(out: Path, summary: BatchSummary) -> None:
     )
 
 
-def _success(r: RunRecord) -> str:
+def success_text(r: RunRecord) -> str:
     """``yes``, ``no (failed: reached, modes)``, ``no`` (failed run), or empty (not run)."""
     if r.status == "not run":
         return ""
@@ -161,7 +161,10 @@ def _success(r: RunRecord) -> str:
 def _stage_cell(r: RunRecord, stage: str) -> str:
     if stage in r.skipped:
         return "skipped"
-    return _seconds(r.stage_s.get(stage))
+    if r.status == "not run":
+        return ""
+    seconds = r.stage_s.get(stage)
+    return "—" if seconds is None else _seconds(seconds)  # —: the run stopped before this stage
 
 
 def _seconds(value: float | None) -> str:

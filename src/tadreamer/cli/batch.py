@@ -155,15 +155,17 @@ def _print_runs(spec: BatchSpec) -> None:
 def _print_summary(result: BatchSummary) -> None:
     from rich.table import Table
 
+    from tadreamer.batch.summary import success_text as _success
+
     simulated = any(r.simulated for r in result.records)
     table = Table(title="tadreamer batch" + (" — SIMULATED runs marked (sim)" if simulated else ""))
-    for col in ("run", "status", "success", "videos", "seconds"):
+    for col in ("run", "status", "success", "videos", "wall (s)"):
         table.add_column(col, justify="left" if col in ("run", "status") else "right")
     for r in result.records:
         table.add_row(
             r.name + (" (sim)" if r.simulated else ""),
             r.status + (f" ({r.attempts} attempts)" if r.attempts > 1 else ""),
-            "" if r.status == "not run" else ("yes" if r.success else "no"),
+            _success(r),
             str(int(r.spend.get("generations", 0))),
             f"{r.seconds:.1f}",
         )
@@ -172,7 +174,7 @@ def _print_summary(result: BatchSummary) -> None:
     tokens = int(spend["input_tokens"] + spend["output_tokens"])
     console.print(
         f"{int(spend['generations'])} videos requested, {tokens} VLM tokens; {result.executor}; "
-        f"{result.seconds:.0f} s",
+        f"{result.seconds:.1f} s wall for the batch (as in summary.md)",
         markup=False,
         highlight=False,
     )
