@@ -47,14 +47,17 @@ def render_command(
     scenario: Annotated[
         str, typer.Argument(metavar="SCENARIO", help="Scenario name (see `tadreamer sim list`).")
     ],
-    out: Annotated[Path, typer.Option("--out", help="Output folder (observation artifacts + ground truth).")],
+    out: Annotated[
+        Path, typer.Option("--out", metavar="DIR", help="Output folder (observation files + ground truth).")
+    ],
     seed: Annotated[
-        int, typer.Option("--seed", min=0, help="Seed of the sensor noise (and of --imagine).")
+        int, typer.Option("--seed", metavar="S", min=0, help="Seed of the sensor noise (and of --imagine).")
     ] = 0,
     frames: Annotated[
         int,
         typer.Option(
-            "--frames", min=1, max=MAX_FRAMES, help="Observation clip length in frames (0.25 s apart)."
+            "--frames", metavar="N", min=1, max=MAX_FRAMES,
+            help="Observation clip length in frames (0.25 s apart).",
         ),
     ] = 5,
     imagine: Annotated[
@@ -67,6 +70,7 @@ def render_command(
         list[str] | None,
         typer.Option(
             "--failure",
+            metavar="KIND",
             help="Inject a candidate failure (with --imagine): moving-object, new-actor, zoom-only, "
             "scene-cut. Repeatable.",
         ),
