@@ -67,6 +67,13 @@ def test_a_run_on_real_data_says_what_it_can_check(finished_run, tmp_path):
     assert "planned end to the calibrated goal" in html and "length through unobserved space" in html
     assert "length over imagined geometry only" in html and "no ground truth on real data" in html
     assert "status doubt" in html and "Accepted with doubts" in html and "goal reached" not in html
+    assert "waypoint bounds" not in html  # none were calibrated
+    waypoints = json.loads((run / "plan" / "waypoints.json").read_text())
+    for k, w in enumerate(waypoints["waypoints"]):
+        w["uncertainty_m"] = 0.1 + 0.05 * k
+    (run / "plan" / "waypoints.json").write_text(json.dumps(waypoints))
+    last = 0.1 + 0.05 * (len(waypoints["waypoints"]) - 1)
+    assert f"0.10–{last:.2f} m, last {last:.2f} m" in render_report(run)  # shown when present
 
 
 def test_a_failed_run_shows_every_attempts_geometry_and_numbers_rounds_through(finished_run, tmp_path):

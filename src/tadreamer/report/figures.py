@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
 from tadreamer.report.plots import MODE_COLOURS, subsample
@@ -185,6 +186,16 @@ def _mode_lines(x: NDArray[np.float64], y: NDArray[np.float64], modes: tuple[Mod
     return LineCollection(segments, colors=[MODE_COLOURS[m] for m in modes[:-1]], linewidths=2.2, zorder=3)
 
 
+def _runs(flags: NDArray[np.bool_] | None) -> list[slice]:
+    """The contiguous runs of True in ``flags`` as slices (each extended by one sample, so that
+    the run's last interval is drawn too)."""
+    if flags is None or not flags.any():
+        return []
+    f = np.concatenate([[False], np.asarray(flags, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(f.astype(np.int8)))
+    return [slice(int(a), min(int(b) + 1, len(flags))) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
 def trajectory_views_figure(
     trajectory: Trajectory,
     map_points: NDArray[np.float64] | None,
@@ -193,11 +204,13 @@ def trajectory_views_figure(
     imagined: NDArray[np.bool_] | None = None,
     goal: NDArray[np.float64] | None = None,
     true_goal: NDArray[np.float64] | None = None,
+    bounds: NDArray[np.float64] | None = None,
 ) -> Figure:
     """Top (x–y) and side (x–z) views of the trajectory (``world``), coloured by mode, take-offs
     and landings marked, over the measured map and the calibrated waypoints. ``imagined`` (N,)
     marks samples over geometry known only from the imagination (drawn dashed and lighter);
-    ``goal`` is the calibrated goal (the last waypoint), ``true_goal`` the simulator's. The legend
+    ``goal`` is the calibrated goal (the last waypoint), ``true_goal`` the simulator's; ``bounds``
+    (M,) m, each waypoint's uncertainty (``uncertainty_m``), drawn as a circle about it. The legend
     sits below the views, off the data."""
     p = trajectory.position
     fig = Figure(figsize=(12, 5.4))
@@ -206,14 +219,18 @@ def trajectory_views_figure(
         if map_points is not None and len(map_points):
             drawn = subsample(np.asarray(map_points, dtype=np.float64), 30_000, seed=3)
             ax.scatter(drawn[:, a], drawn[:, b], s=0.5, c="0.6", linewidths=0, rasterized=True, zorder=1)
-        lines = _mode_lines(p[:, a], p[:, b], trajectory.modes)
-        if imagined is not None and imagined.any():
-            lines.set_linestyles([(0, (2, 2)) if im else "solid" for im in imagined[:-1]])
-            lines.set_alpha(None)
-        ax.add_collection(lines)
+        ax.add_collection(_mode_lines(p[:, a], p[:, b], trajectory.modes))
+        for run in _runs(imagined):  # over imagined geometry only: a dashed line along the path
+            ax.plot(p[run, a], p[run, b], color="k", ls=(0, (3, 3)), lw=1.2, zorder=4)
         if waypoints is not None and len(waypoints):
             w = waypoints.positions
             ax.scatter(w[:, a], w[:, b], s=26, facecolors="none", edgecolors="#ff7f0e", zorder=4)
+            if bounds is not None and len(bounds) == len(w):
+                for centre, radius in zip(w, bounds, strict=True):
+                    if np.isfinite(radius) and radius > 0:
+                        ring = Circle((centre[a], centre[b]), float(radius), fill=False, ls=":", lw=1)
+                        ring.set_edgecolor("#ff7f0e")
+                        ax.add_patch(ring)
         for i, event in enumerate(trajectory.events):
             if event is not None:
                 marker, _ = _EVENTS[event]
@@ -229,7 +246,7 @@ def trajectory_views_figure(
         ax.autoscale_view()
     handles = [Line2D([], [], color=c, lw=2, label=m.value) for m, c in MODE_COLOURS.items()]
     if imagined is not None and imagined.any():
-        handles.append(Line2D([], [], color="0.3", lw=2, ls=(0, (2, 2)), label="over imagined geometry only"))
+        handles.append(Line2D([], [], color="k", lw=1.2, ls=(0, (3, 3)), label="over imagined geometry only"))
     handles += [
         Line2D([], [], ls="", marker=m, color="#d62728", label=label) for m, label in _EVENTS.values()
     ]
@@ -238,6 +255,8 @@ def trajectory_views_figure(
         Line2D([], [], ls="", marker="s", color="k", label="planned end"),
         Line2D([], [], ls="", marker="o", mfc="none", mec="#ff7f0e", label="calibrated waypoints"),
     ]
+    if bounds is not None and waypoints is not None and len(bounds) == len(waypoints):
+        handles.append(Line2D([], [], color="#ff7f0e", ls=":", lw=1, label="waypoint bound (uncertainty)"))
     if goal is not None:
         handles.append(Line2D([], [], ls="", marker="X", color="#ff7f0e", mec="k", label="calibrated goal"))
     if true_goal is not None:

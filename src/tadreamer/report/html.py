@@ -251,8 +251,8 @@ class _Run:
                 )
             if "imagined_length_m" in m:
                 rows.append(["length over imagined geometry only", _num(m["imagined_length_m"], 2, " m")])
-        bounds = [w.get("uncertainty_m") for w in (waypoints or {}).get("waypoints", [])]
-        bounds = [b for b in bounds if isinstance(b, int | float)]
+        found = self._bounds(len((waypoints or {}).get("waypoints", [])))
+        bounds = [] if found is None else found.tolist()
         if bounds:
             rows.append(
                 [
@@ -556,6 +556,7 @@ class _Run:
                 imagined=imagined if len(imagined) == len(doc.trajectory.position) else None,
                 goal=goal,
                 true_goal=self._true_goal(),
+                bounds=self._bounds(len(waypoints)),
             )
             parts.append(
                 _img(
@@ -630,6 +631,17 @@ class _Run:
             )
         parts.append(viewer_html(layers))
         return "\n".join(parts)
+
+    def _bounds(self, n: int) -> np.ndarray | None:
+        """Each planned waypoint's bound ``uncertainty_m`` (m) when the calibration gave them."""
+        for rel in ("plan/waypoints.json", "calibrate/waypoints.json", "calibrate/calibration.json"):
+            doc = self._json(rel) or {}
+            listed = doc.get("waypoints")
+            rows = listed.get("waypoints") if isinstance(listed, dict) else listed
+            values = [w.get("uncertainty_m") for w in rows or [] if isinstance(w, dict)]
+            if len(values) == n and all(isinstance(v, int | float) for v in values):
+                return np.asarray(values, dtype=float)
+        return None
 
     def _true_goal(self) -> np.ndarray | None:
         """The simulator's goal (the true route's end, ``world``) when the observation is simulated."""
