@@ -268,8 +268,9 @@ class Progress:
             p.update(self._stages.pop(stage), completed=1, description=f"{stage}: {label} {event.message}")
         elif event.kind == "skip":
             p.add_task(f"{stage}: skipped (unchanged)", total=1, completed=1)
-        elif event.kind == "decision":
-            p.console.print(f"decision: {event.message}", markup=False, highlight=False)
+        elif event.kind == "decision":  # one line: the whole reason is in run.json and the report
+            line, width = f"decision: {' '.join(event.message.split())}", max(40, p.console.width - 1)
+            p.console.print(line if len(line) <= width else line[: width - 2] + " …", markup=False)
         elif event.kind == "imagine" and event.imagine is not None:
             e = event.imagine
             if e.kind in ("generating", "generated", "judged") and e.round and e.candidate:
