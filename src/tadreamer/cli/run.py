@@ -312,11 +312,18 @@ def print_summary(result: RunResult) -> None:
         )
     from tadreamer.cli.outcome import short_reason
 
-    for d in result.decisions:  # one line each; the full reasons are in run.json and the report
+    counts: dict[str, int] = {}
+    for d in result.decisions:  # one line in all; the full reasons are in run.json and the report
         if d.get("decision") != "accepted":
-            head = f"decision: {d.get('decision')}: "
+            counts[str(d.get("decision"))] = counts.get(str(d.get("decision")), 0) + 1
+    if counts:
+        listed = ", ".join(f"{n} {kind}" for kind, n in counts.items())
+        console.print(f"decisions: {listed} (run.json, report)", markup=False, highlight=False)
+    for d in result.decisions:  # a doubt is shown as one
+        if d.get("decision") == "accepted-with-doubts":
+            head = f"accepted with doubts: {d.get('candidate')}: "
             reason = short_reason(str(d.get("reason")), max(40, console.width - len(head)))
-            console.print(head + reason, markup=False, highlight=False)
+            console.print(head + reason, style="yellow", markup=False, highlight=False)
     if result.report is not None:
         console.print(f"report: {result.report}", markup=False, highlight=False)
     if result.simulated:
