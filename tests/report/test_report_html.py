@@ -25,10 +25,80 @@ def test_the_report_is_self_contained_and_has_every_section(finished_run):
     sources = re.findall(r"<img src='([^']+)'", html)
     assert len(sources) >= 6 and all(s.startswith("data:image/png;base64,") for s in sources)
     assert not re.search(r"(src|href)=['\"]?(https?:|//|file:)", html)  # nothing fetched from anywhere
-    assert "<script" not in html
+    scripts = re.findall(r"<script([^>]*)>", html)
+    assert scripts == [" type='application/json' id='td3d-data'", ""]  # the 3D view's data and code, inline
+    assert "fetch(" not in html and "XMLHttpRequest" not in html and "import(" not in html
     prompt = json.loads((finished_run / "imagine" / "prompt.json").read_text())
     assert prompt["route"] in html.replace("&#x27;", "'")
     assert "MADE" in html and "MARDE" in html and "take-off" in html
+
+
+def test_a_simulated_run_states_its_ground_truth_verdict_and_the_status_follows_it(finished_run, tmp_path):
+    verdict = json.loads((finished_run / "run.json").read_text())["verdict"]
+    assert {"reached", "collision_free", "modes", "goal_error_m"} <= set(verdict)
+    assert verdict["source"] == "sim"
+    html = render_report(finished_run)
+    assert "Judged against the simulated scenario's ground truth" in html
+    assert f"{verdict['goal_error_m']:.2f} m" in html
+    shown = "goal reached" if verdict["success"] else "goal missed"
+    assert shown in html
+    # the same run, had it missed the goal: no green status
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    manifest = json.loads((run / "run.json").read_text())
+    manifest["verdict"] = {**verdict, "reached": False, "success": False, "goal_error_m": 2.46}
+    (run / "run.json").write_text(json.dumps(manifest))
+    missed = render_report(run)
+    assert "<span class='status missed'>goal missed</span>" in missed and "2.46 m" in missed
+    assert "status ok" not in missed and "status reached" not in missed
+
+
+def test_a_run_on_real_data_says_what_it_can_check(finished_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    manifest = json.loads((run / "run.json").read_text())
+    del manifest["verdict"]
+    manifest["decisions"] = [
+        {"stage": "feedback", "decision": "accepted-with-doubts", "candidate": "round-1/candidate-2",
+         "reason": "unobservable-axis in every candidate"}
+    ]  # fmt: skip
+    (run / "run.json").write_text(json.dumps(manifest))
+    html = render_report(run)
+    assert "planned end to the calibrated goal" in html and "length through unobserved space" in html
+    assert "length over imagined geometry only" in html and "no ground truth on real data" in html
+    assert "status doubt" in html and "Accepted with doubts" in html and "goal reached" not in html
+    assert "waypoint bounds" not in html  # none were calibrated
+    waypoints = json.loads((run / "plan" / "waypoints.json").read_text())
+    for k, w in enumerate(waypoints["waypoints"]):
+        w["uncertainty_m"] = 0.1 + 0.05 * k
+    (run / "plan" / "waypoints.json").write_text(json.dumps(waypoints))
+    last = 0.1 + 0.05 * (len(waypoints["waypoints"]) - 1)
+    assert f"0.10–{last:.2f} m, last {last:.2f} m" in render_report(run)  # shown when present
+
+
+def test_a_failed_run_shows_every_attempts_geometry_and_numbers_rounds_through(finished_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    attempt = run / "feedback" / "attempt-1"
+    attempt.mkdir(parents=True)
+    for stage in ("reconstruct", "calibrate"):
+        shutil.move(run / stage, attempt / stage)
+    shutil.rmtree(run / "plan")
+    manifest = json.loads((run / "run.json").read_text())
+    manifest.update(status="failed", error="no candidate video could be grounded and planned")
+    manifest["feedback"]["attempts"][0]["verdict"] = "rejected"
+    manifest["feedback"]["attempts"][0]["reasons"] = ["plan-infeasible: segment 0 is blocked"]
+    corrective = run / "feedback" / "imagine-1"
+    shutil.copytree(run / "imagine", corrective)
+    manifest["feedback"]["corrective"] = [{"folder": "feedback/imagine-1"}]
+    (run / "run.json").write_text(json.dumps(manifest))
+    html = render_report(run)
+    assert "No video was calibrated and accepted in this run." in html
+    assert "attempt 1: " in html and "plan-infeasible: segment 0 is blocked" in html
+    assert "attempt 1: imagined and measured clouds before and after calibration" in html
+    rounds = re.findall(r"<h3>Round (\d+)", html)
+    assert rounds == [str(k) for k in range(1, len(rounds) + 1)] and len(rounds) >= 2  # not "Round 1" again
+    assert "corrective, from geometric feedback (feedback/imagine-1/round-1)" in html
 
 
 def test_a_run_that_stopped_early_still_gets_a_report_saying_so(finished_run, tmp_path):
@@ -64,4 +134,31 @@ def test_the_report_renders_in_chromium_without_errors_and_with_every_image(fini
     sections = driver.execute_script(
         "return Array.from(document.querySelectorAll('h2')).map(h => h.innerText)"
     )
-    assert "Trajectory" in sections and "Geometric feedback" in sections
+    assert "Trajectory" in sections and "Geometric feedback" in sections and "3D view" in sections
+    assert sections.index("Outcome") < sections.index("Imagined candidate videos")
+
+
+def test_the_3d_view_draws_and_rotates_in_chromium(finished_run, browser):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    driver = browser.driver
+    driver.get((finished_run / "report.html").resolve().as_uri())
+    assert driver.execute_script("return window.tadreamerViewer.layers") == 3  # imagined, measured, path
+    canvas = driver.find_element(By.ID, "td3d")
+    driver.execute_script("arguments[0].scrollIntoView()", canvas)
+    drawn = "return document.getElementById('td3d').toDataURL()"
+    blank = driver.execute_script(
+        "var c = document.createElement('canvas'); c.width = 960; c.height = 560;"
+        "var x = c.getContext('2d'); x.fillStyle = '#fff'; x.fillRect(0, 0, 960, 560); return c.toDataURL()"
+    )
+    before = driver.execute_script(drawn)
+    assert before != blank  # something is drawn
+    yaw = driver.execute_script("return window.tadreamerViewer.state.yaw")
+    ActionChains(driver).move_to_element(canvas).click_and_hold().move_by_offset(120, 40).release().perform()
+    assert driver.execute_script("return window.tadreamerViewer.state.yaw") != yaw
+    assert driver.execute_script(drawn) != before  # the drag rotated the view
+    driver.find_element(By.CSS_SELECTOR, "#td3d-box button[data-view='top']").click()
+    assert driver.execute_script("return window.tadreamerViewer.state.pitch") > 1.5
+    errors = [e for e in driver.get_log("browser") if e.get("level") in ("SEVERE", "ERROR")]
+    assert not errors, errors

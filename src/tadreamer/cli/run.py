@@ -23,8 +23,8 @@ _HELP = "\n\n".join(
         "Settings come from --config (a TOML with \\[run], \\[observation], \\[imagine], \\[reconstruct], "
         "\\[calibrate], \\[feedback], \\[plan], \\[report]: docs/pipeline.md); flags override it. The whole "
         "config (every section, the backends and their options) is checked before any stage runs; "
-        "--check does only that and prints it resolved. The effective config is printed on stderr and "
-        "saved in OUT/run.json (secrets redacted).",
+        "--check does only that and prints it resolved. The effective config is saved in OUT/run.json "
+        "(secrets redacted); --show-config prints it on stderr.",
         "The observation is an observation folder (--observation DIR, from `tadreamer extract` or "
         "`tadreamer sim render`), a ROS bag (--bag FILE, extracted into OUT/observation) or a folder of "
         "images with a measured cloud (--frames DIR --measured CLOUD).",
@@ -52,6 +52,7 @@ def run_command(
     resume: bool = False,
     check: bool = False,
     quiet: bool = False,
+    show_config: bool = False,
     **flags: Any,
 ) -> None:
     """The run: the config file, the flags over it (dotted keys: :func:`run_flags`), then either
@@ -79,7 +80,7 @@ def run_command(
     if check:
         check_run(settings)
         return
-    result = execute(settings, resume=resume, quiet=quiet)
+    result = execute(settings, resume=resume, quiet=quiet, show_config=show_config)
     print_summary(result)
 
 
@@ -98,7 +99,9 @@ def _with_setting_flags(func: Callable[..., None]) -> Callable[..., None]:
         _option("check", bool, False, "--check",
                 help="Validate the whole config (every section, the backends), print it resolved, "
                 "run no stage; exit 0 or 1."),
-        _option("quiet", bool, False, "--quiet", "-q", help="No config or progress on stderr."),
+        _option("quiet", bool, False, "--quiet", "-q", help="No progress on stderr."),
+        _option("show_config", bool, False, "--show-config",
+                help="Print the effective config on stderr (it is in run.json)."),
     ]  # fmt: skip
     generated = []
     for flag in run_flags():
@@ -146,26 +149,34 @@ def check_run(settings: RunConfig) -> None:
 # --------------------------------------------------------------------------- shared with `demo`
 
 
-def execute(settings: RunConfig, *, resume: bool, quiet: bool) -> RunResult:
-    """Print the effective config (unless quiet), run with progress on a terminal, return the result."""
+def execute(settings: RunConfig, *, resume: bool, quiet: bool, show_config: bool = False) -> RunResult:
+    """Print the effective config (with ``show_config``), run with progress on a terminal (unless
+    quiet), judge a simulated observation against its truth, return the result; a failed run is
+    two lines on stderr and exit 1 (the details are in run.json and the report)."""
+    from tadreamer.cli.outcome import stop_on_failure
+    from tadreamer.experiments.verdict import sim_judge
     from tadreamer.io.rundir import redact
-    from tadreamer.pipeline import run_pipeline
+    from tadreamer.pipeline import PipelineError, run_pipeline
     from tadreamer.pipeline.backends import choose_backends
 
     settings.validate()
     check_sources(settings)
     choice = choose_backends(settings)
-    if not quiet:
+    if show_config:
         text = json.dumps(redact(settings.to_dict()), indent=2, default=str)
         err_console.print(f"effective config:\n{text}", markup=False, highlight=False)
-        if choice.implied_sim_vlm:
-            err_console.print(
-                "[bold yellow]note:[/bold yellow] the sim VLM (a scripted judge reading ground-truth "
-                f"labels) is used: sim video, no VLM endpoint, ${choice.key_env} unset.",
-                markup=True,
-            )
-    with Progress(enabled=not quiet) as progress:
-        return run_pipeline(settings, resume=resume, on_event=progress.event)
+    if not quiet and choice.implied_sim_vlm:
+        err_console.print(
+            "[bold yellow]note:[/bold yellow] the sim VLM (a scripted judge reading ground-truth "
+            f"labels) is used: sim video, no VLM endpoint, ${choice.key_env} unset.",
+            markup=True,
+        )
+    judge = sim_judge(settings.observation.folder)
+    try:
+        with Progress(enabled=not quiet) as progress:
+            return run_pipeline(settings, resume=resume, on_event=progress.event, judge=judge)
+    except PipelineError as exc:
+        raise stop_on_failure(exc) from None
 
 
 #: The flag of each observation path, for the message when one is missing.
@@ -233,8 +244,9 @@ class Progress:
             p.update(self._stages.pop(stage), completed=1, description=f"{stage}: {label} {event.message}")
         elif event.kind == "skip":
             p.add_task(f"{stage}: skipped (unchanged)", total=1, completed=1)
-        elif event.kind == "decision":
-            p.console.print(f"decision: {event.message}", markup=False, highlight=False)
+        elif event.kind == "decision":  # one line: the whole reason is in run.json and the report
+            line, width = f"decision: {' '.join(event.message.split())}", max(40, p.console.width - 1)
+            p.console.print(line if len(line) <= width else line[: width - 2] + " …", markup=False)
         elif event.kind == "imagine" and event.imagine is not None:
             e = event.imagine
             if e.kind in ("generating", "generated", "judged") and e.round and e.candidate:
@@ -257,8 +269,8 @@ def print_summary(result: RunResult) -> None:
     table = Table(title=title)
     for col, justify in (("stage", "left"), ("status", "left"), ("seconds", "right")):
         table.add_column(col, justify=justify)  # type: ignore[arg-type]
-    for name, status, seconds, _ in result.stages:
-        table.add_row(name, status, "" if seconds is None else f"{seconds:.1f}")
+    for name, status, seconds, _ in result.stages:  # a skipped stage took no time now
+        table.add_row(name, status, "" if seconds is None or status == "skipped" else f"{seconds:.1f}")
     console.print(table)
     m = result.metrics
     chosen = result.outcome.get("candidate")
@@ -274,10 +286,24 @@ def print_summary(result: RunResult) -> None:
             markup=False,
             highlight=False,
         )
-    for d in result.decisions:
+    from tadreamer.cli.outcome import short_reason
+
+    counts: dict[str, int] = {}
+    for d in result.decisions:  # one line in all; the full reasons are in run.json and the report
         if d.get("decision") != "accepted":
-            console.print(f"decision: {d.get('decision')}: {d.get('reason')}", markup=False, highlight=False)
+            counts[str(d.get("decision"))] = counts.get(str(d.get("decision")), 0) + 1
+    if counts:
+        listed = ", ".join(f"{n} {kind}" for kind, n in counts.items())
+        console.print(f"decisions: {listed} (run.json, report)", markup=False, highlight=False)
+    for d in result.decisions:  # a doubt is shown as one
+        if d.get("decision") == "accepted-with-doubts":
+            head = f"accepted with doubts: {d.get('candidate')}: "
+            reason = short_reason(str(d.get("reason")), max(40, console.width - len(head)))
+            console.print(head + reason, style="yellow", markup=False, highlight=False)
     if result.report is not None:
         console.print(f"report: {result.report}", markup=False, highlight=False)
     if result.simulated:
         console.print("simulated: sim backends and/or a simulated observation, not a model's output")
+    from tadreamer.cli.outcome import print_verdict
+
+    print_verdict(result.verdict)

@@ -1,13 +1,15 @@
-"""The run report: one self-contained HTML file (figures embedded as base64 PNG, no scripts, no
-external resources) built from the files of a run directory.
+"""The run report: one self-contained HTML file (figures embedded as base64 PNG, one inline script
+for the rotatable 3D view, no external resources) built from the files of a run directory.
 
 Sections: a banner when any part was simulated; the instruction, the navigation prompt and the
 run's status; every imagine round with its candidates (thumbnails, verdicts, reasons); the
 selected video's frames over its mode timeline; the geometric-feedback decisions; the imagined
 cloud against the measured one before and after calibration (top and side views) with the
 calibration's figures; depth-error maps with MADE and MARDE (when the observation has a ToF depth
-image); the trajectory's top and side views by mode with take-offs and landings; metrics, timings,
-spend and versions. A stage that did not run leaves its section saying so.
+image); the trajectory's top and side views by mode with take-offs and landings, the calibrated
+and (in simulation) the true goal; a 3D view to rotate (:mod:`.viewer`); metrics, timings,
+spend and versions. The outcome comes first: the ground-truth verdict of a simulated run, or what
+a run on real data can check. A stage that did not run leaves its section saying so.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ h1{font-size:1.6rem;margin:.5rem 0}h2{font-size:1.25rem;border-bottom:2px solid 
 margin-top:2rem}h3{font-size:1.05rem;margin:1.2rem 0 .4rem}
 .banner{background:#b00020;color:#fff;padding:.8rem 1.5rem;font-weight:600;font-size:1.05rem}
 .status{display:inline-block;padding:.15rem .6rem;border-radius:.3rem;color:#fff;font-weight:600}
-.ok{background:#2e7d32}.failed{background:#b00020}.running,.interrupted{background:#ef6c00}
+.ok,.reached{background:#2e7d32}.failed,.missed,.collides{background:#b00020}
+.running,.interrupted,.doubt,.planned{background:#ef6c00}.doubtful{color:#ef6c00;font-weight:600}
 table{border-collapse:collapse;margin:.4rem 0 1rem;font-size:.9rem;background:#fff}
 th,td{border:1px solid #ddd;padding:.3rem .55rem;text-align:left;vertical-align:top}
 th{background:#f0f0f0}td.num{text-align:right;font-variant-numeric:tabular-nums}
@@ -70,6 +73,7 @@ def render_report(run_root: str | Path) -> str:
         r.feedback(),
         r.calibration(),
         r.trajectory(),
+        r.view_3d(),
         r.metrics(),
         "</main>",
     ]
@@ -86,6 +90,8 @@ def _e(value: Any) -> str:
 
 
 def _num(value: Any, digits: int = 3, unit: str = "") -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
     if isinstance(value, int) and not isinstance(value, bool):
@@ -150,13 +156,15 @@ class _Run:
         )
         if instruction is None and (self.root / "observation" / "instruction.txt").is_file():
             instruction = (self.root / "observation" / "instruction.txt").read_text(encoding="utf-8").strip()
+        label, css = self.status()
         parts = [
             f"<h1>tadreamer run <code>{_e(self.root.name)}</code></h1>",
-            f"<p>Status: <span class='status {_e(status)}'>{_e(status)}</span> · created "
+            f"<p>Status: <span class='status {css}'>{_e(label)}</span> · run {_e(status)} · created "
             f"{_e(self.m.get('created', ''))} · updated {_e(self.m.get('updated', ''))}</p>",
         ]
         if self.m.get("error"):
             parts.append(f"<p class='invalid'>Error: {_e(self.m['error'])}</p>")
+        parts.append(self.outcome())
         parts.append("<h2>Instruction and navigation prompt</h2>")
         parts.append(f"<blockquote>{_e(instruction or '(none)')}</blockquote>")
         if prompt:
@@ -175,6 +183,85 @@ class _Run:
             parts.append("<p class='note'>The imagine stage wrote no navigation prompt.</p>")
         return "\n".join(parts)
 
+    def doubts(self) -> list[Mapping[str, Any]]:
+        """The decisions that accepted a candidate with doubts (taken again after rejections)."""
+        return [d for d in self.m.get("decisions", []) if d.get("decision") == "accepted-with-doubts"]
+
+    def status(self) -> tuple[str, str]:
+        """The status shown, and its CSS class: the ground-truth verdict where there is one (a
+        simulated run), else the run's status; a plan accepted with doubts says so."""
+        status = str(self.m.get("status", "unknown"))
+        verdict = self.m.get("verdict") or {}
+        if verdict and "error" not in verdict:
+            word = _verdict_status(verdict)
+            css = "reached" if word == "reached" else "missed"
+            return (f"goal {word}" if word in ("reached", "missed") else word), css
+        if status != "ok":
+            return status, status if status in ("failed", "running", "interrupted") else "failed"
+        if self.doubts():
+            return "planned, with doubts (not checked against truth)", "doubt"
+        return "planned (real data: not checked against truth)", "planned"
+
+    def outcome(self) -> str:
+        """What the run achieved: the ground-truth verdict (simulation), else what can be checked."""
+        parts = ["<h2>Outcome</h2>"]
+        verdict = self.m.get("verdict") or {}
+        if verdict.get("error"):
+            parts.append(f"<p class='invalid'>The run could not be judged: {_e(verdict['error'])}</p>")
+        elif verdict:
+            parts.append(_verdict_table(verdict))
+        for d in self.doubts():
+            parts.append(
+                f"<p class='doubtful'>Accepted with doubts: {_e(d.get('candidate', ''))} — "
+                f"{_e(d.get('reason', ''))}</p>"
+            )
+        checks = self._checkable()
+        if checks:
+            head = "What the run itself can check"
+            head += "" if verdict else " (no ground truth on real data)"
+            parts.append(f"<h3>{head}</h3>" + _table(["check", "value"], checks, (1,)))
+        if len(parts) == 1:
+            parts.append("<p class='note'>Nothing was planned, so there is nothing to check.</p>")
+        return "\n".join(parts)
+
+    def _checkable(self) -> list[list[str]]:
+        """Figures a run on real data can be checked by: the planned end against the calibrated
+        goal, the unobserved and imagined length, the waypoints' bounds (when calibrated with them)."""
+        doc = self._json("plan/trajectory.json")
+        waypoints = self._json("plan/waypoints.json") or self._json("calibrate/waypoints.json")
+        rows: list[list[str]] = []
+        if doc and doc.get("samples"):
+            end = np.asarray(doc["samples"][-1]["position"], dtype=float)
+            if waypoints and waypoints.get("waypoints"):
+                goal = np.asarray(waypoints["waypoints"][-1]["position"], dtype=float)
+                rows.append(
+                    [
+                        "planned end to the calibrated goal (last waypoint)",
+                        _num(float(np.linalg.norm(end - goal)), 2, " m"),
+                    ]
+                )
+            m = doc.get("metrics", {})
+            if "unobserved_length_m" in m:
+                rows.append(
+                    [
+                        "length through unobserved space",
+                        f"{_num(m['unobserved_length_m'], 2, ' m')} "
+                        f"({_num(100 * float(m.get('unobserved_fraction', 0.0)), 0, ' %')} of the path)",
+                    ]
+                )
+            if "imagined_length_m" in m:
+                rows.append(["length over imagined geometry only", _num(m["imagined_length_m"], 2, " m")])
+        found = self._bounds(len((waypoints or {}).get("waypoints", [])))
+        bounds = [] if found is None else found.tolist()
+        if bounds:
+            rows.append(
+                [
+                    "waypoint bounds (uncertainty per waypoint)",
+                    f"{_num(min(bounds), 2)}–{_num(max(bounds), 2, ' m')}, last {_num(bounds[-1], 2, ' m')}",
+                ]
+            )
+        return rows
+
     def imagination(self) -> str:
         parts = ["<h2>Imagined candidate videos</h2>"]
         folders = [("imagine", self._json("imagine/imagine.json"))]
@@ -184,19 +271,26 @@ class _Run:
         tried: dict[str, Any] = {}
         for a in attempts:  # the last verdict of a candidate counts (a doubtful one may be taken again)
             tried[str(a.get("candidate"))] = a
-        accepted = next((str(a["candidate"]) for a in attempts if a.get("verdict") == "accepted"), None)
+        accepted = next(
+            (str(a["candidate"]) for a in attempts if str(a.get("verdict", "")).startswith("accepted")), None
+        )
         any_round = False
+        shown = 0  # rounds numbered through the run: a corrective round continues the count
         for folder, record in folders:
             if not record:
                 continue
-            if folder != "imagine":
-                parts.append(f"<h3>Corrective round from geometric feedback ({_e(folder)})</h3>")
             selection = record.get("selection") or {}
             for rnd in record.get("rounds", []):
                 any_round = True
+                shown += 1
                 fix = rnd.get("prompt", {}).get("fix") or ""
+                where = (
+                    ""
+                    if folder == "imagine"
+                    else f" — corrective, from geometric feedback ({_e(folder)}/round-{rnd['round']})"
+                )
                 parts.append(
-                    f"<h3>Round {rnd['round']}: {rnd.get('valid', 0)}/{len(rnd.get('candidates', []))} "
+                    f"<h3>Round {shown}{where}: {rnd.get('valid', 0)}/{len(rnd.get('candidates', []))} "
                     "valid</h3>"
                 )
                 if fix:
@@ -244,8 +338,15 @@ class _Run:
                 thumb = f"<img src='{uri}' alt='{_e(name)}: first, middle and last frame'>"
         extra = ""
         if attempt is not None:
-            extra = f"<br>geometric feedback: <b>{_e(attempt.get('verdict'))}</b>"
-            if attempt.get("reasons") and attempt.get("verdict") != "accepted":
+            verdict_word = str(attempt.get("verdict"))
+            doubtful = verdict_word == "accepted-with-doubts" or (
+                verdict_word == "accepted" and attempt.get("tolerated_doubts")
+            )
+            if doubtful:
+                extra = "<br>geometric feedback: <b class='doubtful'>accepted with doubts</b>"
+            else:
+                extra = f"<br>geometric feedback: <b>{_e(verdict_word)}</b>"
+            if attempt.get("reasons") and (doubtful or verdict_word != "accepted"):
                 extra += f" — {_e('; '.join(attempt['reasons']))}"
         cls = "card selected" if chosen else "card"
         return (
@@ -290,7 +391,16 @@ class _Run:
             parts.append("<p class='note'>No decision was recorded (the run stopped before calibration).</p>")
             return "\n".join(parts)
         rows = [
-            [_e(d.get("stage")), _e(d.get("decision")), _e(d.get("candidate", "")), _e(d.get("reason", ""))]
+            [
+                _e(d.get("stage")),
+                (
+                    f"<span class='doubtful'>{_e(d.get('decision'))}</span>"
+                    if "doubt" in str(d.get("decision"))
+                    else _e(d.get("decision"))
+                ),
+                _e(d.get("candidate", "")),
+                _e(d.get("reason", "")),
+            ]
             for d in decisions
         ]
         parts.append(_table(["stage", "decision", "candidate", "reason"], rows))
@@ -298,11 +408,43 @@ class _Run:
 
     def calibration(self) -> str:
         parts = ["<h2>Calibration: imagined against measured</h2>"]
-        metrics = self._json("calibrate/metrics.json")
-        calib = self._json("calibrate/calibration.json")
-        if not metrics or not calib:
+        accepted = self._calibration_block("", "the accepted attempt")
+        if accepted is None:
             parts.append("<p class='note'>No video was calibrated and accepted in this run.</p>")
-            return "\n".join(parts)
+        else:
+            parts.append(accepted)
+            metrics = self._json("calibrate/metrics.json") or {}
+            parts.append(self._depth(metrics))
+        attempts = {int(a.get("attempt", 0)): a for a in self.m.get("feedback", {}).get("attempts", [])}
+        folders = sorted(
+            (p for p in (self.root / "feedback").glob("attempt-*") if (p / "calibrate").is_dir()),
+            key=lambda p: int(p.name.split("-")[-1]) if p.name.split("-")[-1].isdigit() else 0,
+        )
+        if folders:
+            parts.append(
+                "<h3>Every other attempt (geometric feedback)</h3><p class='note'>Each candidate that was "
+                "reconstructed and calibrated but not used, with why.</p>"
+            )
+        for folder in folders:
+            number = int(folder.name.split("-")[-1]) if folder.name.split("-")[-1].isdigit() else 0
+            a = attempts.get(number, {})
+            why = "; ".join(a.get("reasons", [])) or _plan_failure(self.m, number)
+            title = (
+                f"attempt {number}: {a.get('candidate', '?')} — {a.get('verdict', 'not used')}"
+                + (f" ({why})" if why else "")
+            )
+            block = self._calibration_block(f"feedback/{folder.name}/", f"attempt {number}")
+            if block is not None:
+                parts.append(f"<h4>{_e(title)}</h4>" + block)
+        return "\n".join(parts)
+
+    def _calibration_block(self, prefix: str, what: str) -> str | None:
+        """The figures table and the clouds figure of the calibration under ``prefix``
+        (``""``: the run's own calibrate/; ``feedback/attempt-K/``: an attempt's), or None."""
+        metrics = self._json(f"{prefix}calibrate/metrics.json")
+        calib = self._json(f"{prefix}calibrate/calibration.json")
+        if not metrics or not calib:
+            return None
         from tadreamer.io.clouds import read_cloud
         from tadreamer.io.observation import read_observation
         from tadreamer.report.figures import figure_data_uri
@@ -312,13 +454,16 @@ class _Run:
         grounding = metrics.get("grounding", {})
         rows = [
             ["method", _e(metrics.get("method"))],
-            ["scale S* (x fwd, y left, z up)", _e(np.round(metrics.get("scale", []), 4).tolist())],
+            ["scale S* (x forward, y left, z up)", _e(np.round(metrics.get("scale", []), 4).tolist())],
             ["κ = s_y / s_x", _num(metrics.get("kappa"), 4)],
             ["rotation", _num(metrics.get("rotation_deg"), 2, "°")],
             ["translation (m)", _e(np.round(metrics.get("translation", []), 3).tolist())],
             ["trimmed RMSE", _num(metrics.get("rmse"), 4, " m")],
-            ["overlap", _num(metrics.get("overlap"), 3)],
-            ["iterations / converged", f"{metrics.get('iterations')} / {metrics.get('converged')}"],
+            ["overlap (share of matched points)", _num(metrics.get("overlap"), 3)],
+            [
+                "iterations / converged",
+                f"{metrics.get('iterations')} / {'yes' if metrics.get('converged') else 'no'}",
+            ],
             [
                 "points imagined / measured",
                 f"{metrics.get('imagined_points')} / {metrics.get('measured_points')}",
@@ -336,27 +481,27 @@ class _Run:
                 ),
             ],
         ]
-        parts.append(_table(["figure", "value"], rows))
+        parts = [_table(["figure", "value"], rows)]
         try:
-            imagined = read_cloud(self.root / "reconstruct" / "imagined.ply").points
+            imagined = read_cloud(self.root / f"{prefix}reconstruct" / "imagined.ply").points
             obs = read_observation(self.root / "observation")
             transform = ScaledTransform(calib["scale"], calib["rotation"], calib["translation"])
             fig = calibration_figure(
                 imagined,
                 obs.measured_in_start().points,
                 transform.apply(imagined),
-                summary=f"rmse {_num(metrics.get('rmse'), 3)} m, overlap {_num(metrics.get('overlap'), 2)}",
+                summary=f"{what}: RMSE {_num(metrics.get('rmse'), 3)} m, "
+                f"overlap {_num(metrics.get('overlap'), 2)}",
             )
             parts.append(
                 _img(
                     figure_data_uri(fig),
-                    "imagined and measured clouds before and after calibration",
+                    f"{what}: imagined and measured clouds before and after calibration",
                     "start frame: imagined (colour) over measured (black), top (x–y) and side (x–z) views",
                 )
             )
         except (TadreamerError, KeyError, ValueError) as exc:
             parts.append(f"<p class='invalid'>The clouds could not be drawn: {_e(exc)}</p>")
-        parts.append(self._depth(metrics))
         return "\n".join(parts)
 
     def _depth(self, metrics: Mapping[str, Any]) -> str:
@@ -401,22 +546,112 @@ class _Run:
             doc = read_trajectory(self.root / "plan" / "trajectory.json")
             waypoints = read_waypoints(self.root / "plan" / "waypoints.json")
             obs = read_observation(self.root / "observation")
-            fig = trajectory_views_figure(doc.trajectory, obs.measured_in_world().points, waypoints)
+            samples = (self._json("plan/trajectory.json") or {}).get("samples", [])
+            imagined = np.array([bool(x.get("imagined")) for x in samples], dtype=bool)
+            goal = waypoints.positions[-1] if len(waypoints) else None
+            fig = trajectory_views_figure(
+                doc.trajectory,
+                obs.measured_in_world().points,
+                waypoints,
+                imagined=imagined if len(imagined) == len(doc.trajectory.position) else None,
+                goal=goal,
+                true_goal=self._true_goal(),
+                bounds=self._bounds(len(waypoints)),
+            )
             parts.append(
                 _img(
                     figure_data_uri(fig),
                     "trajectory top and side views by mode",
-                    "world frame: ground (green) and air (blue) over the measured map; ▲ take-off, ▼ landing",
+                    "world frame: ground (green) and air (blue) over the measured map (grey); dashed where "
+                    "the path rests on imagined geometry only; ▲ take-off, ▼ landing, ✕ calibrated goal"
+                    + (", ★ true goal (simulation)" if self._true_goal() is not None else ""),
                 )
             )
             m = doc.metrics
-            keys = [
-                k for k in ("length_m", "duration_s", "takeoffs", "min_clearance_m", "energy_j") if k in m
+            rows = [
+                [label, _num(m[key], digits, unit)]
+                for key, label, digits, unit in _TRAJECTORY_METRICS
+                if key in m
             ]
-            parts.append(_table(["metric", "value"], [[_e(k), _num(m[k], 3)] for k in keys], (1,)))
+            parts.append(_table(["metric", "value"], rows, (1,)))
+            warnings = m.get("warnings") or []
+            if warnings:
+                parts.append(
+                    "<p class='doubtful'>Planner warnings:</p><ul>"
+                    + "".join(f"<li>{_e(w)}</li>" for w in warnings)
+                    + "</ul>"
+                )
         except (TadreamerError, KeyError, ValueError) as exc:
             parts.append(f"<p class='invalid'>The trajectory could not be drawn: {_e(exc)}</p>")
         return "\n".join(parts)
+
+    def view_3d(self) -> str:
+        """The measured map, the calibrated imagined cloud and the trajectory by mode, rotatable."""
+        from tadreamer.io.observation import read_observation
+        from tadreamer.report.plots import MODE_COLOURS
+        from tadreamer.report.viewer import Layer, viewer_html
+        from tadreamer.types import Mode
+
+        parts = ["<h2>3D view</h2>"]
+        try:
+            obs = read_observation(self.root / "observation")
+        except TadreamerError as exc:
+            parts.append(f"<p class='note'>No observation to show: {_e(exc)}</p>")
+            return "\n".join(parts)
+        layers = []
+        calib = self._json("calibrate/calibration.json")
+        ply = self.root / "reconstruct" / "imagined.ply"
+        if calib and ply.is_file():
+            from tadreamer.frames import transform_points
+            from tadreamer.io.clouds import read_cloud
+            from tadreamer.scaled_transform import ScaledTransform
+
+            try:
+                imagined = read_cloud(ply).points
+                transform = ScaledTransform(calib["scale"], calib["rotation"], calib["translation"])
+                world = transform_points(np.asarray(obs.T_world_start), transform.apply(imagined))
+                layers.append(Layer("imagined cloud, calibrated", world, "#ff9f4a"))
+            except (TadreamerError, KeyError, ValueError) as exc:
+                parts.append(f"<p class='invalid'>The imagined cloud could not be read: {_e(exc)}</p>")
+        layers.append(Layer("measured map", obs.measured_in_world().points, "#555555"))
+        doc = self._json("plan/trajectory.json")
+        if doc and doc.get("samples"):
+            samples = doc["samples"]
+            modes = [str(x.get("mode")) for x in samples]
+            colours = [MODE_COLOURS.get(Mode(m), "#000") if m in ("ground", "air") else "#000" for m in modes]
+            layers.append(
+                Layer(
+                    "trajectory (green ground, blue air; dashed: imagined only)",
+                    np.array([x["position"] for x in samples], dtype=float),
+                    MODE_COLOURS[Mode.AIR],
+                    kind="path",
+                    colors=colours[:-1],
+                    dashed=[bool(x.get("imagined")) for x in samples[:-1]],
+                )
+            )
+        parts.append(viewer_html(layers))
+        return "\n".join(parts)
+
+    def _bounds(self, n: int) -> np.ndarray | None:
+        """Each planned waypoint's bound ``uncertainty_m`` (m) when the calibration gave them."""
+        for rel in ("plan/waypoints.json", "calibrate/waypoints.json", "calibrate/calibration.json"):
+            doc = self._json(rel) or {}
+            listed = doc.get("waypoints")
+            rows = listed.get("waypoints") if isinstance(listed, dict) else listed
+            values = [w.get("uncertainty_m") for w in rows or [] if isinstance(w, dict)]
+            if len(values) == n and all(isinstance(v, int | float) for v in values):
+                return np.asarray(values, dtype=float)
+        return None
+
+    def _true_goal(self) -> np.ndarray | None:
+        """The simulator's goal (the true route's end, ``world``) when the observation is simulated."""
+        route = self._json("observation/route_world.json")
+        if not route or not (self.root / "observation" / "scenario.json").is_file():
+            return None
+        try:
+            return np.asarray(route["waypoints"][-1]["position"], dtype=float)
+        except (KeyError, IndexError, TypeError):
+            return None
 
     def metrics(self) -> str:
         parts = ["<h2>Stages, timings, spend and versions</h2>"]
@@ -441,6 +676,71 @@ class _Run:
             + _table(["package", "version"], [[_e(k), _e(v)] for k, v in versions.items()])
         )
         return "\n".join(parts)
+
+
+#: The trajectory metrics the report shows: key, human name, digits, unit.
+_TRAJECTORY_METRICS = (
+    ("length_m", "length", 2, " m"),
+    ("duration_s", "duration", 1, " s"),
+    ("time_ground_s", "time on the ground", 1, " s"),
+    ("time_air_s", "time in the air", 1, " s"),
+    ("takeoffs", "take-offs", 0, ""),
+    ("landings", "landings", 0, ""),
+    ("min_clearance_m", "smallest clearance to the map", 2, " m"),
+    ("energy_j", "energy (estimate)", 0, " J"),
+    ("unobserved_length_m", "length through unobserved space", 2, " m"),
+    ("imagined_length_m", "length over imagined geometry only", 2, " m"),
+)
+
+
+def _plan_failure(manifest: Mapping[str, Any], attempt: int) -> str:
+    """Why attempt ``attempt`` was not used when no calibration warning said so (its plan failed)."""
+    for d in manifest.get("decisions", []):
+        if d.get("attempt") == attempt and d.get("decision") not in ("accepted", "next-candidate"):
+            return str(d.get("reason", ""))
+    return ""
+
+
+def _verdict_status(verdict: Mapping[str, Any]) -> str:
+    """One word (as :func:`tadreamer.experiments.verdict.verdict_status`, which a stage may not
+    import): ``reached``, else the first failed check; ``nothing planned`` without a trajectory."""
+    if verdict.get("goal_error_m") is None:
+        return "nothing planned"
+    for key, word in (("reached", "missed"), ("collision_free", "collides"), ("modes", "wrong modes")):
+        if not verdict.get(key):
+            return word
+    return "reached"
+
+
+def _yes(value: Any, yes: str, no: str) -> str:
+    if value is None:
+        return "<span class='note'>n/a</span>"
+    return f"<span class='valid'>{yes}</span>" if value else f"<span class='invalid'>{no}</span>"
+
+
+def _verdict_table(v: Mapping[str, Any]) -> str:
+    tol = v.get("goal_tolerance_m")
+    modes = "→".join(v.get("planned_modes") or []) or "none"
+    rows = [
+        [
+            "goal reached",
+            _yes(v.get("reached"), "yes", "no") + f" (within {_num(tol, 2, ' m')}, x–y and height)",
+        ],
+        ["goal error (trajectory end to the true goal)", _num(v.get("goal_error_m"), 2, " m")],
+        ["collision-free against the exact scene", _yes(v.get("collision_free"), "yes", "no")],
+        [
+            "mode sequence",
+            _yes(v.get("modes"), "as expected", "not as expected")
+            + f": {_e(modes)} (expected {_e('→'.join(v.get('expected_modes') or []))})",
+        ],
+    ]
+    if v.get("note"):
+        rows.append(["note", _e(v["note"])])
+    return (
+        "<p>Judged against the simulated scenario's ground truth "
+        f"(<code>{_e(v.get('scenario', ''))}</code>), as <code>tadreamer bench pipeline</code> does:</p>"
+        + _table(["ground truth", "result"], rows)
+    )
 
 
 def _three_frames(video: Path) -> list[np.ndarray] | None:
