@@ -26,7 +26,18 @@ from tadreamer.frames import FloatArray, Frame
 from tadreamer.scaled_transform import ScaledTransform, rotation_angle
 from tadreamer.types import PointCloud, Waypoints
 
-__all__ = ["Calibration", "CalibrationWarning", "KappaSource", "Stage1Result", "WarningCode"]
+__all__ = [
+    "AXES",
+    "MUST_NOT_USE",
+    "Calibration",
+    "CalibrationWarning",
+    "KappaSource",
+    "Stage1Result",
+    "WarningCode",
+]
+
+#: The ``start`` axes a scale is estimated along (x forward, y left, z up), as warnings name them.
+AXES = ("x", "y", "z")
 
 
 class KappaSource(str, Enum):
@@ -57,10 +68,11 @@ class WarningCode(str, Enum):
         too few points, nothing estimated, the scale outside the search or at its bounds, too
         little overlap, a pose the shared first camera rules out, no common rays. The others
         (κ from the fallback, an axis kept at its stage-1 value) only qualify the result."""
-        return self in _MUST_NOT_USE
+        return self in MUST_NOT_USE
 
 
-_MUST_NOT_USE = frozenset(
+#: The codes that void a calibration (the one definition; the pipeline's feedback reads it).
+MUST_NOT_USE = frozenset(
     {
         WarningCode.TOO_FEW_POINTS,
         WarningCode.IDENTITY_RETURNED,
@@ -75,11 +87,14 @@ _MUST_NOT_USE = frozenset(
 
 @dataclass(frozen=True)
 class CalibrationWarning:
-    """A degenerate-input finding: its ``code`` and a human ``message``; ``str()`` is the JSON
-    form ``"code: message"``."""
+    """A degenerate-input finding: its ``code``, a human ``message`` and, for an axis-specific
+    code (``unobservable-axis``), the ``start`` ``axis`` it is about ("x", "y" or "z"), so that
+    decisions read a field and never the wording. ``str()`` is the calibration JSON's form
+    ``"code: message"``; :meth:`to_dict` the typed form (with the axis)."""
 
     code: WarningCode
     message: str
+    axis: str | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -89,6 +104,8 @@ class CalibrationWarning:
                 f"unknown calibration warning code {self.code!r}; expected one of: "
                 + ", ".join(c.value for c in WarningCode)
             ) from None
+        if self.axis is not None and self.axis not in AXES:
+            raise ValidationError(f"a calibration warning's axis must be x, y or z, but got {self.axis!r}")
 
     def __str__(self) -> str:
         return f"{self.code.value}: {self.message}"
@@ -104,6 +121,19 @@ class CalibrationWarning:
             raise ValidationError(f"a calibration warning must read 'code: message', but got {text!r}")
         code, message = text.split(": ", 1)
         return cls(code, message)  # type: ignore[arg-type]  # the code is checked in __post_init__
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"code", "message", "axis"}`` (axis null unless the code is about one)."""
+        return {"code": self.code.value, "message": self.message, "axis": self.axis}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> CalibrationWarning:
+        """Read back :meth:`to_dict`; raises ValidationError on a missing key or unknown code."""
+        try:
+            axis = data.get("axis")
+            return cls(data["code"], str(data["message"]), None if axis is None else str(axis))
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValidationError(f"a calibration warning needs 'code' and 'message' ({exc})") from None
 
 
 def _warnings(items: Iterable[CalibrationWarning | str]) -> tuple[CalibrationWarning, ...]:

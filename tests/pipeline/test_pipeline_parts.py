@@ -11,6 +11,7 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
+from tadreamer.calibration_record import CalibrationWarning, WarningCode
 from tadreamer.cli import app
 from tadreamer.errors import ConfigError, InputFileError
 from tadreamer.frames import Frame
@@ -153,18 +154,22 @@ def _route(modes, span=4.0):
     return Waypoints.from_arrays(Frame.START, np.linspace(0, 5, n), positions, modes=modes)
 
 
+def _w(code, message, axis=None):
+    return CalibrationWarning(WarningCode(code), message, axis)
+
+
 def test_a_warning_that_voids_the_result_rejects_the_video():
     ground = [Mode.GROUND] * 4
-    verdict = assess(["low-overlap: only 10% …", "kappa-fallback: …"], 0.05, _route(ground),
-                     max_rmse_m=0.5, axis_extent_m=0.5)  # fmt: skip
+    overlap, kappa = _w("low-overlap", "only 10% …"), _w("kappa-fallback", "…")
+    verdict = assess([overlap, kappa], 0.05, _route(ground), max_rmse_m=0.5, axis_extent_m=0.5)
     assert not verdict.usable and verdict.reasons == ("low-overlap: only 10% …",)
     assert verdict.notes == ("kappa-fallback: …",)
-    assert assess(["kappa-fallback: …"], 0.05, _route(ground), max_rmse_m=0.5, axis_extent_m=0.5).usable
+    assert assess([kappa], 0.05, _route(ground), max_rmse_m=0.5, axis_extent_m=0.5).usable
 
 
 def test_an_unobservable_axis_rejects_only_when_the_route_depends_on_it():
-    z = "unobservable-axis: the pairs fix the z scale only together with the translation"
-    y = "unobservable-axis: the matched imagined points spread only 0.1 m along y; so the y scale is poorly"
+    z = _w("unobservable-axis", "the pairs fix the z scale only together with the translation", "z")
+    y = _w("unobservable-axis", "the matched imagined points spread only 0.1 m along y", "y")
     kw = {"max_rmse_m": 0.5, "axis_extent_m": 0.5}
     assert assess([z], 0.05, _route([Mode.GROUND] * 4), **kw).usable  # rolling: terrain gives z
     flying = assess([z], 0.05, _route([Mode.GROUND, Mode.AIR, Mode.AIR, Mode.GROUND]), **kw)
@@ -174,19 +179,35 @@ def test_an_unobservable_axis_rejects_only_when_the_route_depends_on_it():
     assert assess([y], 0.05, _route([Mode.GROUND] * 4), **kw).usable  # a straight route: no lateral span
 
 
+def test_the_axis_is_read_from_the_warning_record_not_its_wording():
+    # the message names y, the record says z: the record decides (a reworded message changes nothing)
+    flying = _route([Mode.GROUND, Mode.AIR, Mode.AIR, Mode.GROUND])
+    kw = {"max_rmse_m": 0.5, "axis_extent_m": 0.5}
+    says_y_is_z = _w("unobservable-axis", "the y scale is poorly determined", "z")
+    says_z_is_y = _w("unobservable-axis", "the z scale is poorly determined", "y")
+    assert assess([says_y_is_z], 0.05, flying, **kw).doubtful
+    assert assess([says_z_is_y], 0.05, flying, **kw).usable
+
+
+def test_calibration_names_the_axis_of_an_unobservable_warning():
+    from tadreamer.calibration.correspondences import PairSet
+    from tadreamer.calibration.observability import pair_information, weak_scale_axes
+    from tadreamer.scaled_transform import ScaledTransform
+
+    rng = np.random.default_rng(0)
+    n = 2000
+    ground = np.column_stack([rng.uniform(0.5, 4, n), rng.uniform(-2, 2, n), rng.normal(-0.25, 0.01, n)])
+    pairs = PairSet(ground, ground, np.full(n, 1 / n), np.zeros(n), n, 0, np.zeros(0))
+    _, warnings = weak_scale_axes(pair_information(pairs, ScaledTransform.identity(), 1.5), 0.015)
+    assert [(w.code, w.axis) for w in warnings] == [(WarningCode.UNOBSERVABLE_AXIS, "z")]
+    assert CalibrationWarning.from_dict(warnings[0].to_dict()) == warnings[0]
+
+
 def test_a_high_or_missing_residual_rejects_the_video():
     route = _route([Mode.GROUND] * 3)
     high = assess([], 0.9, route, max_rmse_m=0.5, axis_extent_m=0.5)
     assert not high.usable and high.reasons[0].startswith("high-residual: trimmed RMSE 0.900 m")
     assert not assess([], math.nan, route, max_rmse_m=0.5, axis_extent_m=0.5).usable
-
-
-def test_a_coded_warning_record_is_judged_by_its_own_flag():
-    class Coded:
-        code, message, must_not_use = "kappa-fallback", "pretend it voids", True
-
-    verdict = assess([Coded()], 0.05, _route([Mode.GROUND] * 3), max_rmse_m=0.5, axis_extent_m=0.5)
-    assert not verdict.usable and verdict.reasons == ("kappa-fallback: pretend it voids",)
 
 
 # --------------------------------------------------------------------------- observation from files

@@ -65,6 +65,7 @@ def weak_scale_axes(
                     f"the pairs fix the {AXES[k]} scale only together with the translation "
                     f"(information {value / reference:.3g} of the median direction); the {AXES[k]} scale "
                     "is poorly determined",
+                    axis=AXES[k],
                 )
             )
     return flagged, warnings

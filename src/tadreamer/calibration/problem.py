@@ -156,6 +156,7 @@ def axis_spread_warning(
             f"the matched imagined points spread only {spread[k]:.3g} m along {AXES[k]} "
             f"(vs {top:.3g} m along {AXES[int(np.argmax(spread))]}); the scene is nearly planar there, "
             f"so the {AXES[k]} scale is poorly determined",
+            axis=AXES[k],
         )
         for k in range(3)
         if flagged[k]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -190,7 +190,7 @@ def _spread_warnings(problem: CalibrationProblem, transform: ScaledTransform) ->
     ratio = problem.options.warnings.stage1_observability_ratio
     _, found = axis_spread_warning(transform.apply(problem.imagined[visible]), ratio, about_origin=True)
     return [
-        CalibrationWarning(w.code, w.message.replace("poorly determined", "poorly determined in stage 1"))
+        replace(w, message=w.message.replace("poorly determined", "poorly determined in stage 1"))
         for w in found
     ]
 

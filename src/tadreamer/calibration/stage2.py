@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -166,7 +166,7 @@ def run_stage2(
         final.scale / start_used.scale,
         iterations,
         icp.converged,
-        tuple(CalibrationWarning(w.code, w.message + " (kept at its stage-1 value)") for w in warnings),
+        tuple(replace(w, message=w.message + " (kept at its stage-1 value)") for w in warnings),
         time.perf_counter() - started,
         icp.pairs,
         lower,

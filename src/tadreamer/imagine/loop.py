@@ -50,13 +50,12 @@ from tadreamer.imagine.records import (
     SelectedVideo,
     Spend,
 )
+from tadreamer.imagine.requests import request_modes, request_selection
 from tadreamer.imagine.schemas import (
     Correction,
     Modes,
     NavigationPrompt,
     Verdict,
-    modes_schema,
-    selection_schema,
 )
 from tadreamer.imagine.seeds import candidate_seed
 from tadreamer.imagine.video_prompt import VideoPrompt, combine_prompt
@@ -338,13 +337,8 @@ class _Run:
         if len(valid) == 1:
             chosen, reason = valid[0], "the only valid candidate of its round"
         else:
-            parts: list[Part] = [TextPart(f"Navigation prompt: {self.nav().text()}")]
-            parts += [
-                self.video_part(self.out / c.video, f"candidate {i}") for i, c in enumerate(valid) if c.video
-            ]
-            reply = await self.vlm.structured(
-                "selection", self.prompts.select, parts, selection_schema(len(valid)), seed=self.config.seed
-            )
+            videos = [self.out / c.video for c in valid if c.video]
+            reply = await request_selection(self.vlm, self.prompts, self.nav().text(), videos, self.config)
             self.spend = self.spend.with_vlm(reply.usage)
             chosen, reason = valid[reply.value.best], reply.value.reason
         assert chosen.video is not None
@@ -375,17 +369,8 @@ class _Run:
         t0 = time.perf_counter()
         assert chosen.video is not None and chosen.duration_s is not None and self.selection is not None
         duration = chosen.duration_s
-        reply = await self.vlm.structured(
-            "modes",
-            self.prompts.modes,
-            [
-                TextPart(f"Navigation prompt: {self.nav().text()}"),
-                TextPart(f"The video is {duration:.2f} s long."),
-                self.video_part(self.out / chosen.video, None),
-            ],
-            modes_schema(duration),
-            seed=self.config.seed,
-        )
+        video = self.out / chosen.video
+        reply = await request_modes(self.vlm, self.prompts, self.nav().text(), video, duration, self.config)
         self.spend = self.spend.with_vlm(reply.usage)
         self.modes = reply.value
         timeline = reply.value.timeline(duration)

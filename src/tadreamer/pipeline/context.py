@@ -38,6 +38,11 @@ class RunContext:
         if self.on_event is not None:
             self.on_event(PipelineEvent(kind, stage, message, **extra))
 
+    def store_manifest(self, key: str, value: Any) -> None:
+        """Store a section of run.json (``key`` → ``value``, plain JSON values) and save it."""
+        self.run.manifest[key] = value
+        self.run.save()
+
     def decide(self, stage: str, decision: str, reason: str, **details: Any) -> None:
         """Record a decision (run.json ``decisions``, the report) and tell the UI."""
         entry = {"stage": stage, "decision": decision, "reason": reason, **details}

@@ -20,60 +20,43 @@ The other warnings (κ from the fallback, …) only qualify the result and are k
 After a rejection the next-best valid candidate of the same round is taken: the VLM selects
 again among those not yet tried (as it selected the first), and annotates its modes; when none is
 left, a corrective imagine round runs with :data:`GEOMETRIC_FIX` added to the generation prompt.
+:func:`next_action` makes that choice from the attempts so far (records in, an action out); the
+rules read warning codes, their typed ``axis`` and record fields, never a message's wording.
 """
 
 from __future__ import annotations
 
-import asyncio
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tadreamer.calibration_record import CalibrationWarning, WarningCode
+from tadreamer.io.feedback import Attempt, Fallback, Verdict
 from tadreamer.types import Mode, Waypoints
 
 __all__ = [
-    "FALLBACK_MUST_NOT_USE",
     "GEOMETRIC_FIX",
+    "Action",
+    "CorrectiveRound",
+    "Done",
+    "GiveUp",
     "Grounding",
-    "annotate_modes",
+    "Pool",
+    "Reselect",
+    "Retry",
+    "TakeSelection",
     "assess",
-    "reselect",
-    "warning_code",
+    "next_action",
 ]
 
-#: Codes that void a calibration, for results that carry plain "code: message" strings.
-FALLBACK_MUST_NOT_USE = frozenset(
-    {
-        "too-few-points",
-        "identity-returned",
-        "search-at-edge",
-        "low-overlap",
-        "scale-at-bound",
-        "implausible-pose",
-        "no-common-rays",
-    }
-)
 #: Added to P_gen in a corrective round started by geometric feedback.
 GEOMETRIC_FIX = (
     "Keep the scene's geometry rigid and consistent with the first frame; the camera moves smoothly "
     "from the robot's position, without jumps."
 )
-_AXIS = re.compile(r"\bthe ([xyz]) scale\b")
-
-
-def warning_code(warning: Any) -> tuple[str, str]:
-    """(code, message) of a calibration warning (a record with ``code``, or "code: message")."""
-    code = getattr(warning, "code", None)
-    if code is not None:
-        return str(getattr(code, "value", code)), str(getattr(warning, "message", ""))
-    text = str(warning)
-    code_text, sep, message = text.partition(": ")
-    return (code_text, message) if sep else ("warning", text)
 
 
 @dataclass(frozen=True)
@@ -113,7 +96,7 @@ class Grounding:
 
 
 def assess(
-    warnings: Sequence[Any],
+    warnings: Sequence[CalibrationWarning],
     rmse: float,
     waypoints: Waypoints,
     *,
@@ -121,20 +104,18 @@ def assess(
     axis_extent_m: float,
 ) -> Grounding:
     """Whether a calibration (its warnings, residual and calibrated ``start`` waypoints) grounds
-    the video; see the module docstring for the rules."""
+    the video; see the module docstring for the rules. Decided on each warning's ``code`` (its
+    ``must_not_use``) and ``axis``; the messages only go into the verdict's text."""
     reasons: list[str] = []
     doubts: list[str] = []
     notes: list[str] = []
     needed = _axes_the_route_needs(waypoints, axis_extent_m)
     for w in warnings:
-        code, message = warning_code(w)
-        flag = getattr(w, "must_not_use", None)
-        must = bool(flag) if flag is not None else code in FALLBACK_MUST_NOT_USE
-        text = f"{code}: {message}"
-        if must:
+        text = str(w)
+        if w.code.must_not_use:
             reasons.append(text)
-        elif code == "unobservable-axis" and (m := _AXIS.search(message)) and m.group(1) in needed:
-            doubts.append(f"{text} (the route depends on the {m.group(1)} scale: {needed[m.group(1)]})")
+        elif w.code is WarningCode.UNOBSERVABLE_AXIS and w.axis in needed:
+            doubts.append(f"{text} (the route depends on the {w.axis} scale: {needed[w.axis]})")
         else:
             notes.append(text)
     if not math.isfinite(rmse):
@@ -158,61 +139,101 @@ def _axes_the_route_needs(waypoints: Waypoints, extent_m: float) -> dict[str, st
     return out
 
 
-# --------------------------------------------------------------------------- the VLM's next choice
+# --------------------------------------------------------------------------- the next action
 
 
 @dataclass(frozen=True)
-class Choice:
-    """The VLM's pick among the remaining valid candidates: an index into them and its reason."""
+class Pool:
+    """One finished imagine run as the feedback sees it: ``index`` 0 for the imagine stage, C for
+    corrective round C; its ``selected`` candidate and its ``valid`` ones (with a video), in order."""
 
     index: int
-    reason: str
+    selected: str
+    valid: tuple[str, ...]
 
 
-def reselect(
-    vlm: Any,
-    prompts: Any,
-    navigation: str,
-    videos: Sequence[Path],
+@dataclass(frozen=True)
+class TakeSelection:
+    """Try the pool's own selection (the imagine stage's first, then each corrective round's)."""
+
+    pool: int
+
+
+@dataclass(frozen=True)
+class Reselect:
+    """Let the VLM choose among the pool's ``remaining`` valid candidates (not yet tried)."""
+
+    pool: int
+    remaining: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Retry:
+    """Try an earlier attempt's candidate again as the last resort ``fallback``."""
+
+    attempt: Attempt
+    fallback: Fallback
+
+
+@dataclass(frozen=True)
+class CorrectiveRound:
+    """Imagine again with the geometric fix in P_gen (round ``number``, 1-based)."""
+
+    number: int
+
+
+@dataclass(frozen=True)
+class Done:
+    """The last attempt was accepted."""
+
+
+@dataclass(frozen=True)
+class GiveUp:
+    """Nothing is left to try."""
+
+
+Action = TakeSelection | Reselect | Retry | CorrectiveRound | Done | GiveUp
+
+
+def next_action(
+    attempts: Sequence[Attempt],
+    pools: Sequence[Pool],
     *,
-    interval_s: float,
-    max_frames: int,
-    seed: int,
-) -> Choice:
-    """Ask the VLM to select the best of ``videos`` (the remaining valid candidates), as the
-    imagine loop does; with one video there is nothing to compare and no call is made."""
-    if len(videos) == 1:
-        return Choice(0, "the only valid candidate not yet rejected")
-    from tadreamer.imagine.protocols import TextPart, VideoPart
-    from tadreamer.imagine.schemas import selection_schema
-
-    parts: list[Any] = [TextPart(f"Navigation prompt: {navigation}")]
-    parts += [VideoPart(v, interval_s, max_frames, f"candidate {i}") for i, v in enumerate(videos)]
-    reply = asyncio.run(
-        vlm.structured("selection", prompts.select, parts, selection_schema(len(videos)), seed=seed)
-    )
-    return Choice(int(reply.value.best), str(reply.value.reason))
-
-
-def annotate_modes(
-    vlm: Any,
-    prompts: Any,
-    navigation: str,
-    video: Path,
-    duration_s: float,
-    *,
-    interval_s: float,
-    max_frames: int,
-    seed: int,
-) -> dict[str, Any]:
-    """The VLM's take-off and landing times of ``video`` (as the loop's step 4), as the modes.json dict."""
-    from tadreamer.imagine.protocols import TextPart, VideoPart
-    from tadreamer.imagine.schemas import modes_schema
-
-    parts = [
-        TextPart(f"Navigation prompt: {navigation}"),
-        TextPart(f"The video is {duration_s:.2f} s long."),
-        VideoPart(video, interval_s, max_frames, None),
-    ]
-    reply = asyncio.run(vlm.structured("modes", prompts.modes, parts, modes_schema(duration_s), seed=seed))
-    return {"duration_s": duration_s, **reply.value.to_dict()}
+    enabled: bool,
+    corrective_rounds: int,
+    corrective_closed: bool = False,
+    repair: bool = False,
+) -> Action:
+    """What to do after ``attempts`` (in order) over ``pools`` (the imagine stage's first, then the
+    corrective rounds'): the first attempt takes the imagine selection; while feedback is
+    ``enabled``, the next is the VLM's choice among the latest pool's valid candidates not yet
+    tried (a new pool's own selection first); then, once, the first candidate rejected for doubts
+    alone, taken with them; then a corrective round while fewer than ``corrective_rounds`` ran and
+    none came back empty (``corrective_closed``); then, once and with ``repair`` allowed, the first
+    plan-infeasible candidate planned with mode repair. Pure: records in, an action out."""
+    if attempts and attempts[-1].verdict is Verdict.ACCEPTED:
+        return Done()
+    if not attempts:
+        return TakeSelection(0)
+    if not enabled:
+        return GiveUp()
+    tried = {a.candidate for a in attempts}
+    for pool in reversed(pools):
+        remaining = tuple(name for name in pool.valid if name not in tried)
+        if remaining:
+            fresh = len(remaining) == len(pool.valid)
+            return TakeSelection(pool.index) if fresh else Reselect(pool.index, remaining)
+    known = {name for pool in pools for name in pool.valid}
+    fallbacks = {a.plan.fallback for a in attempts}
+    if Fallback.DOUBTFUL not in fallbacks:
+        doubtful = [a for a in attempts if a.verdict is Verdict.REJECTED and a.doubtful]
+        if doubtful and doubtful[0].candidate in known:
+            return Retry(doubtful[0], Fallback.DOUBTFUL)
+    ran = len(pools) - 1
+    if ran < corrective_rounds and not corrective_closed:
+        return CorrectiveRound(ran + 1)
+    if repair and Fallback.REPAIR not in fallbacks:
+        blocked = [a for a in attempts if a.verdict is Verdict.PLAN_INFEASIBLE]
+        if blocked and blocked[0].candidate in known:
+            return Retry(blocked[0], Fallback.REPAIR)
+    return GiveUp()

@@ -6,6 +6,8 @@ to ``feedback/attempt-K/`` (kept, with their manifest entries) and the next atte
 VLM selects again among the round's valid candidates not yet tried and annotates the modes of its
 choice (``feedback/attempt-K/selection.json``, ``modes.json``); when none is left, a corrective
 imagine round (``feedback/imagine-C/``) runs with the geometric fix in its generation prompt.
+Which of these comes next is :func:`~tadreamer.pipeline.feedback.next_action` of the attempts so
+far; this module carries the action out and stores the records through the run context.
 
 On ``--resume`` an archived attempt whose inputs (the candidate video, its modes, the options,
 the observation) still hash as recorded is not recomputed: its verdict is replayed. The first one
@@ -15,18 +17,40 @@ checking that it is still what the run wrote).
 
 from __future__ import annotations
 
+import asyncio
 import os
 import shutil
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-from tadreamer.errors import InputFileError, TadreamerError
-from tadreamer.io.atomic import read_json, write_json_atomic
+from tadreamer.errors import InputFileError, TadreamerError, ValidationError
+from tadreamer.io.feedback import (
+    Attempt,
+    AttemptPlan,
+    BlockedLeg,
+    Fallback,
+    Reselection,
+    Verdict,
+    attempt_from_dict,
+    attempt_to_dict,
+    read_reselection,
+    write_reselection,
+)
 from tadreamer.io.observation import Observation
-from tadreamer.io.rundir import hash_config, hash_path
+from tadreamer.io.rundir import MANIFEST, hash_config, hash_path
+from tadreamer.io.trajectory import TrajectoryDocument
 from tadreamer.pipeline.context import RunContext
-from tadreamer.pipeline.feedback import GEOMETRIC_FIX, annotate_modes, reselect
+from tadreamer.pipeline.feedback import (
+    GEOMETRIC_FIX,
+    CorrectiveRound,
+    Done,
+    GiveUp,
+    Pool,
+    Reselect,
+    Retry,
+    TakeSelection,
+    next_action,
+)
 from tadreamer.pipeline.stages import (
     ImagineOutcome,
     calibrate_inputs,
@@ -46,163 +70,291 @@ class GroundingFailedError(TadreamerError):
     """No candidate video could be grounded by calibration and planned (every attempt is recorded)."""
 
 
-@dataclass
-class _Attempt:
-    number: int
-    candidate: dict[str, Any]
-    modes: Path
-    chosen_by: str
-    selection_file: Path | None = None
-    selection: dict[str, Any] = field(default_factory=dict)  # how it was chosen (replayed on resume)
-    tolerate_doubts: bool = False  # the fallback: no candidate without doubts is left
-    plan_modes: str = "strict"  # the planner's mode policy ("repair": the last resort, [plan] modes)
-    record: dict[str, Any] = field(default_factory=dict)
-
-
 def ground_and_plan(
     ctx: RunContext, obs: Observation, imagined: ImagineOutcome
-) -> tuple[Any, dict[str, Any]]:
-    """The trajectory document and the accepted attempt's record (see the module docstring)."""
-    feedback = ctx.config.feedback
-    old = list(ctx.run.manifest.get("feedback", {}).get("attempts", []))
-    ledger: dict[str, Any] = {"attempts": [], "corrective": []}
-    ctx.run.manifest["feedback"] = ledger
-    pools = [imagined]
-    tried: list[str] = []
-    sel = imagined.selection
-    attempt: _Attempt | None = _Attempt(
-        1, imagined.selected, imagined.folder / "modes.json", f"imagine selection: {sel.get('reason', '')}"
+) -> tuple[TrajectoryDocument, Attempt]:
+    """The trajectory document and the accepted attempt (see the module docstring)."""
+    settings = ctx.config.feedback
+    repair = settings.enabled and ctx.config.plan.modes == "repair"
+    old = _recorded_attempts(ctx)
+    outcomes: list[ImagineOutcome] = [imagined]
+    attempts: list[Attempt] = []
+    corrective: list[dict[str, Any]] = []
+    closed = False  # a corrective round came back empty: the budget is spent or imagine failed
+    document: TrajectoryDocument | None = None
+    _store(ctx, attempts, corrective)
+    while True:
+        action = next_action(
+            attempts,
+            [_pool(i, o) for i, o in enumerate(outcomes)],
+            enabled=settings.enabled,
+            corrective_rounds=settings.corrective_rounds,
+            corrective_closed=closed,
+            repair=repair,
+        )
+        if isinstance(action, Done):
+            assert document is not None
+            return document, attempts[-1]
+        if isinstance(action, GiveUp):
+            last = attempts[-1]
+            raise GroundingFailedError(
+                f"no candidate video could be grounded and planned ({len(attempts)} tried; the last, "
+                f"{last.candidate}: {'; '.join(last.reasons)}); every decision is in {ctx.root / MANIFEST}"
+            )
+        if isinstance(action, CorrectiveRound):
+            tried = [a.candidate for a in attempts]
+            found = _corrective_round(ctx, obs, action.number, tried)
+            if found is None:
+                closed = True
+            else:
+                outcomes.append(found[0])
+                corrective.append(found[1])
+                _store(ctx, attempts, corrective)
+            continue
+        # replay while every attempt so far is the recorded one
+        replay = old if old[: len(attempts)] == tuple(attempts) else ()
+        plan = _plan(ctx, action, outcomes, attempts, replay)
+        previous = replay[plan.number - 1] if plan.number <= len(replay) else None
+        if previous is not None and _replayable(ctx, previous, plan, obs):
+            _decide_replayed(ctx, previous)
+            attempts.append(previous)
+        else:
+            if replay:
+                _discard(ctx, replay[plan.number - 1 :])
+                old = ()
+            attempt, document = _run_attempt(ctx, obs, plan)
+            attempts.append(attempt)
+        _store(ctx, attempts, corrective)
+
+
+def _store(ctx: RunContext, attempts: Sequence[Attempt], corrective: Sequence[dict[str, Any]]) -> None:
+    """The feedback ledger into run.json (``feedback``: its attempts and corrective rounds)."""
+    ctx.store_manifest(
+        "feedback",
+        {"attempts": [attempt_to_dict(a) for a in attempts], "corrective": [dict(c) for c in corrective]},
     )
-    replaying = True
-    corrective = 0
-    repaired = False
-    while attempt is not None:
-        previous = old[attempt.number - 1] if attempt.number <= len(old) else None
-        if replaying and previous is not None and _replayable(ctx, previous, attempt, obs):
-            ledger["attempts"].append(previous)
-            extra = {"leg": previous["leg"]} if "leg" in previous else {}
+
+
+def _recorded_attempts(ctx: RunContext) -> tuple[Attempt, ...]:
+    """The attempts an earlier run of this folder recorded (for resume)."""
+    records = ctx.run.manifest.get("feedback", {}).get("attempts", [])
+    try:
+        return tuple(attempt_from_dict(r) for r in records)
+    except (ValidationError, AttributeError) as exc:
+        raise InputFileError(ctx.root / MANIFEST, f"feedback.attempts: {exc}") from None
+
+
+def _pool(index: int, outcome: ImagineOutcome) -> Pool:
+    return Pool(index, str(outcome.selected["name"]), tuple(c["name"] for c in _valid(outcome)))
+
+
+def _valid(outcome: ImagineOutcome) -> list[dict[str, Any]]:
+    return [c for c in outcome.candidates if c["valid"] and c["video"] is not None]
+
+
+# --------------------------------------------------------------------------- what the action tries
+
+
+def _plan(
+    ctx: RunContext,
+    action: TakeSelection | Reselect | Retry,
+    outcomes: Sequence[ImagineOutcome],
+    attempts: Sequence[Attempt],
+    replay: Sequence[Attempt],
+) -> AttemptPlan:
+    """The attempt an action stands for (the VLM's choice asked, or replayed, for a reselection)."""
+    number = len(attempts) + 1
+    if isinstance(action, TakeSelection):
+        pool = outcomes[action.pool]
+        origin = "imagine selection" if action.pool == 0 else "corrective round selection"
+        chosen = pool.selected
+        return AttemptPlan(
+            number,
+            chosen["name"],
+            ctx.run.relative(chosen["video"]),
+            ctx.run.relative(pool.folder / "modes.json"),
+            f"{origin}: {pool.selection.get('reason', '')}",
+        )
+    if isinstance(action, Retry):
+        first = action.attempt
+        if action.fallback is Fallback.DOUBTFUL:
+            chosen_by = (
+                f"doubtful fallback: no valid candidate without doubts is left; attempt {first.number} "
+                f"({first.candidate}) is taken with its doubts"
+            )
+            tolerate, modes = True, "strict"
+        else:
+            chosen_by = (
+                f"repair fallback: no candidate could be planned with its video's modes; attempt "
+                f"{first.number} ({first.candidate}) is planned with mode repair"
+            )
+            tolerate, modes = first.plan.tolerate_doubts, "repair"
+        ctx.decide("feedback", "next-candidate", chosen_by, candidate=first.candidate, attempt=number)
+        return AttemptPlan(
+            number,
+            first.candidate,
+            first.plan.video,
+            first.plan.modes,
+            chosen_by,
+            plan_modes=modes,
+            tolerate_doubts=tolerate,
+            fallback=action.fallback,
+        )
+    return _reselect(ctx, outcomes[action.pool], action.remaining, attempts, number, replay)
+
+
+def _reselect(
+    ctx: RunContext,
+    pool: ImagineOutcome,
+    names: Sequence[str],
+    attempts: Sequence[Attempt],
+    number: int,
+    replay: Sequence[Attempt],
+) -> AttemptPlan:
+    """The VLM's choice among the pool's remaining valid candidates and its modes, through the
+    imagine loop's own requests; replayed from ``feedback/attempt-K/`` when made from the same
+    pool, tries and remaining candidates."""
+    from tadreamer.imagine import artifacts
+    from tadreamer.imagine.requests import request_modes, request_selection
+
+    remaining = [c for c in _valid(pool) if c["name"] in names]
+    tried = [a.candidate for a in attempts]
+    folder = ctx.root / "feedback" / f"attempt-{number}"
+    selection_file, modes_file = folder / "selection.json", folder / "modes.json"
+    basis = hash_config(
+        {"pool": hash_path(pool.folder), "tried": tried, "remaining": [c["name"] for c in remaining]}
+    )
+    previous = replay[number - 1] if number <= len(replay) else None
+
+    def plan(candidate: dict[str, Any], chosen_by: str) -> AttemptPlan:
+        files = {ctx.run.relative(p): hash_path(p) for p in (selection_file, modes_file)}
+        return AttemptPlan(
+            number,
+            candidate["name"],
+            ctx.run.relative(candidate["video"]),
+            ctx.run.relative(modes_file),
+            chosen_by,
+            selection_file=ctx.run.relative(selection_file),
+            selection_basis=basis,
+            selection_files=files,
+        )
+
+    if (
+        previous is not None
+        and previous.plan.selection_basis == basis
+        and selection_file.is_file()
+        and modes_file.is_file()
+    ):
+        _check_intact(ctx, previous.plan.selection_files)
+        chosen = read_reselection(selection_file)
+        candidate = next((c for c in remaining if c["name"] == chosen.candidate_name), None)
+        if candidate is not None:
             ctx.decide(
-                str(previous.get("stage", "feedback")),
-                previous["verdict"],
-                "; ".join(previous["reasons"]),
-                candidate=previous["candidate"],
-                attempt=attempt.number,
-                **extra,
+                "feedback",
+                "next-candidate",
+                chosen.chosen_by,
+                candidate=candidate["name"],
+                attempt=number,
                 replayed=True,
             )
-            tried.append(attempt.candidate["name"])
-        else:
-            if replaying:
-                replaying = False
-                _discard(ctx, old[attempt.number - 1 :])
-            outcome = _run_attempt(ctx, obs, attempt)
-            ledger["attempts"].append(attempt.record)
-            ctx.run.save()
-            if outcome is not None:
-                return outcome, attempt.record
-            tried.append(attempt.candidate["name"])
-        if not feedback.enabled:
-            break
-        # the next candidate: the VLM's choice among the valid ones not tried, else a corrective round
-        attempt = _next_attempt(ctx, pools, tried, attempt.number + 1, old, replaying)
-        if attempt is None:  # doubts alone never start a corrective round: take the first doubtful one
-            attempt = _doubtful_fallback(ctx, pools, ledger["attempts"])
-        while attempt is None and corrective < feedback.corrective_rounds:
-            corrective += 1
-            pool = _corrective_round(ctx, obs, imagined, corrective, tried)
-            if pool is None:
-                break
-            pools.append(pool)
-            attempt = _next_attempt(ctx, pools, tried, len(ledger["attempts"]) + 1, old, replaying)
-        if attempt is None and not repaired and feedback.enabled and ctx.config.plan.modes == "repair":
-            # the last resort: the first candidate whose route could not be planned as imagined,
-            # planned again with mode repair (fly around the blocked ground legs)
-            repaired = True
-            attempt = _repair_fallback(ctx, pools, ledger["attempts"])
-    last = ledger["attempts"][-1]
-    raise GroundingFailedError(
-        f"no candidate video could be grounded and planned ({len(ledger['attempts'])} tried; the last, "
-        f"{last['candidate']}: {'; '.join(last['reasons'])}); every decision is in {ctx.root / 'run.json'}"
+            return plan(candidate, chosen.chosen_by)
+    imagine = ctx.config.imagine.config
+    prompts = ctx.config.imagine.prompts
+    vlm = ctx.backends.vlm
+    navigation = pool.navigation_text
+    if len(remaining) == 1:  # nothing to compare: no call
+        index, reason = 0, "the only valid candidate not yet rejected"
+    else:
+        videos = [c["video"] for c in remaining]
+        reply = asyncio.run(request_selection(vlm, prompts, navigation, videos, imagine))
+        index, reason = int(reply.value.best), str(reply.value.reason)
+    candidate = remaining[index]
+    chosen_by = f"VLM reselection among {len(remaining)} remaining valid candidate(s): {reason}"
+    duration = float(candidate.get("duration_s") or imagine.duration_s)
+    modes = asyncio.run(request_modes(vlm, prompts, navigation, candidate["video"], duration, imagine))
+    folder.mkdir(parents=True, exist_ok=True)
+    write_reselection(
+        selection_file,
+        Reselection(
+            candidate["round"],
+            candidate["candidate"],
+            candidate["name"],
+            ctx.run.relative(candidate["video"]),
+            reason,
+            chosen_by,
+            ctx.run.relative(pool.folder),
+        ),
     )
+    artifacts.write_modes(folder, modes.value, duration)
+    ctx.decide("feedback", "next-candidate", chosen_by, candidate=candidate["name"], attempt=number)
+    return plan(candidate, chosen_by)
 
 
 # --------------------------------------------------------------------------- one attempt
 
 
-def _run_attempt(ctx: RunContext, obs: Observation, attempt: _Attempt) -> Any | None:
-    """Reconstruct, calibrate and (if grounded) plan one candidate; the plan's document or None."""
+def _run_attempt(
+    ctx: RunContext, obs: Observation, plan: AttemptPlan
+) -> tuple[Attempt, TrajectoryDocument | None]:
+    """Reconstruct, calibrate and (if grounded) plan one candidate: its record, and the plan's
+    document when it was accepted."""
     from tadreamer.planning import PlanningInfeasibleError
 
-    name = attempt.candidate["name"]
-    video = attempt.candidate["video"]
-    recon = run_reconstruct(ctx, video, attempt.modes, name)
+    name, number = plan.candidate, plan.number
+    recon = run_reconstruct(ctx, ctx.root / plan.video, ctx.root / plan.modes, name)
     calib = run_calibrate(ctx, recon.folder, obs)
     grounding = calib.grounding
-    attempt.record = _record(ctx, attempt, obs)
-    if not grounding.usable and not (attempt.tolerate_doubts and grounding.doubtful):
-        why = [*grounding.reasons, *grounding.doubts]
-        attempt.record.update(verdict="rejected", reasons=why, stage="calibrate", doubtful=grounding.doubtful)
-        ctx.decide("calibrate", "rejected", "; ".join(why), candidate=name, attempt=attempt.number)
-        _archive(ctx, attempt, ("reconstruct", "calibrate"))
-        return None
+    basis = _basis(ctx, plan, obs)
+    if not grounding.usable and not (plan.tolerate_doubts and grounding.doubtful):
+        why = (*grounding.reasons, *grounding.doubts)
+        ctx.decide("calibrate", "rejected", "; ".join(why), candidate=name, attempt=number)
+        archived = _archive(ctx, number, ("reconstruct", "calibrate"))
+        rejected = Attempt(
+            plan, Verdict.REJECTED, why, "calibrate", basis, doubtful=grounding.doubtful, **archived
+        )
+        return rejected, None
     if not grounding.usable:
-        ctx.decide(
-            "calibrate",
-            "accepted-with-doubts",
-            "; ".join(grounding.doubts),
-            candidate=name,
-            attempt=attempt.number,
-        )
+        doubts = "; ".join(grounding.doubts)
+        ctx.decide("calibrate", "accepted-with-doubts", doubts, candidate=name, attempt=number)
     try:
-        document = run_plan(ctx, calib.folder, obs, attempt.plan_modes)
+        document = run_plan(ctx, calib.folder, obs, plan.plan_modes)
     except PlanningInfeasibleError as exc:
-        leg = {
-            "segment": exc.segment,
-            "mode": exc.mode.value,
-            "first_waypoint": exc.first_waypoint,
-            "last_waypoint": exc.last_waypoint,
-            "reason": exc.reason,
-        }
-        attempt.record.update(verdict="plan-infeasible", reasons=[str(exc)], stage="plan", leg=leg)
-        attempt.record["basis"]["plan"] = ctx.run.input_hashes(
-            *plan_inputs(ctx, calib.folder, obs.folder, attempt.plan_modes)
+        leg = BlockedLeg(exc.segment, exc.mode.value, exc.first_waypoint, exc.last_waypoint, exc.reason)
+        plan_basis = ctx.run.input_hashes(*plan_inputs(ctx, calib.folder, obs.folder, plan.plan_modes))
+        ctx.decide("plan", "plan-infeasible", str(exc), candidate=name, attempt=number, leg=leg.to_dict())
+        # another candidate follows: make room for it
+        archived = (
+            _archive(ctx, number, ("reconstruct", "calibrate", "plan")) if ctx.config.feedback.enabled else {}
         )
-        ctx.decide("plan", "plan-infeasible", str(exc), candidate=name, attempt=attempt.number, leg=leg)
-        if ctx.config.feedback.enabled:  # another candidate follows: make room for it
-            _archive(ctx, attempt, ("reconstruct", "calibrate", "plan"))
-        return None
-    attempt.record.update(verdict="accepted", reasons=[*grounding.doubts, *grounding.notes], stage="plan")
-    ctx.decide(
-        "feedback", "accepted", f"{name} calibrated and planned", candidate=name, attempt=attempt.number
-    )
-    return document
+        blocked = Attempt(
+            plan,
+            Verdict.PLAN_INFEASIBLE,
+            (str(exc),),
+            "plan",
+            {**basis, "plan": plan_basis},
+            leg=leg,
+            **archived,
+        )
+        return blocked, None
+    ctx.decide("feedback", "accepted", f"{name} calibrated and planned", candidate=name, attempt=number)
+    accepted = Attempt(plan, Verdict.ACCEPTED, (*grounding.doubts, *grounding.notes), "plan", basis)
+    return accepted, document
 
 
-def _record(ctx: RunContext, attempt: _Attempt, obs: Observation) -> dict[str, Any]:
-    recon_files, recon_options = reconstruct_inputs(ctx, attempt.candidate["video"], attempt.modes)
+def _basis(ctx: RunContext, plan: AttemptPlan, obs: Observation) -> dict[str, Any]:
+    """The hashes of the attempt's reconstruct and calibrate inputs (what a resume compares)."""
+    recon_files, recon_options = reconstruct_inputs(ctx, ctx.root / plan.video, ctx.root / plan.modes)
     calib_files, calib_options = calibrate_inputs(ctx, ctx.root / "reconstruct", obs.folder)
     return {
-        "attempt": attempt.number,
-        "candidate": attempt.candidate["name"],
-        "video": ctx.run.relative(attempt.candidate["video"]),
-        "modes": ctx.run.relative(attempt.modes),
-        "chosen_by": attempt.chosen_by,
-        "plan_modes": attempt.plan_modes,
-        "tolerated_doubts": attempt.tolerate_doubts,
-        "selection_file": None
-        if attempt.selection_file is None
-        else ctx.run.relative(attempt.selection_file),
-        "basis": {
-            "reconstruct": ctx.run.input_hashes(recon_files, recon_options),
-            "calibrate": ctx.run.input_hashes(calib_files, calib_options),
-        },
-        **attempt.selection,
+        "reconstruct": ctx.run.input_hashes(recon_files, recon_options),
+        "calibrate": ctx.run.input_hashes(calib_files, calib_options),
     }
 
 
-def _archive(ctx: RunContext, attempt: _Attempt, stages: tuple[str, ...]) -> None:
-    """Move the attempt's stage folders to feedback/attempt-K/ and its manifest entries with them."""
-    target = ctx.root / "feedback" / f"attempt-{attempt.number}"
+def _archive(ctx: RunContext, number: int, stages: tuple[str, ...]) -> dict[str, Any]:
+    """Move the attempt's stage folders to feedback/attempt-K/ and their manifest entries with
+    them; where they went, the entries and the archived files' hashes."""
+    target = ctx.root / "feedback" / f"attempt-{number}"
     target.mkdir(parents=True, exist_ok=True)
     entries = {}
     files: dict[str, str] = {}
@@ -218,41 +370,51 @@ def _archive(ctx: RunContext, attempt: _Attempt, stages: tuple[str, ...]) -> Non
             os.replace(source, dest)
             for f in sorted(p for p in dest.rglob("*") if p.is_file() and not p.name.startswith(".")):
                 files[ctx.run.relative(f)] = hash_path(f)
-    attempt.record["archive"] = ctx.run.relative(target)
-    attempt.record["stages"] = entries
-    attempt.record["files"] = {**attempt.record.get("files", {}), **files}
     ctx.run.save()
+    return {"archive": ctx.run.relative(target), "stages": entries, "files": files}
 
 
 # --------------------------------------------------------------------------- resume
 
 
-def _replayable(ctx: RunContext, previous: dict[str, Any], attempt: _Attempt, obs: Observation) -> bool:
+def _replayable(ctx: RunContext, previous: Attempt, plan: AttemptPlan, obs: Observation) -> bool:
     """True when an archived attempt's inputs hash as they do now and its files are intact."""
-    if previous.get("verdict") not in ("rejected", "plan-infeasible"):
+    if previous.verdict not in (Verdict.REJECTED, Verdict.PLAN_INFEASIBLE):
         return False
-    if previous.get("candidate") != attempt.candidate["name"]:
+    if previous.candidate != plan.candidate:
         return False
-    _check_intact(ctx, previous)
-    archive = ctx.root / str(previous.get("archive", ""))
-    basis = previous.get("basis", {})
-    now_recon = ctx.run.input_hashes(*reconstruct_inputs(ctx, attempt.candidate["video"], attempt.modes))
+    _check_intact(ctx, previous.files)
+    archive = ctx.root / str(previous.archive or "")
+    basis = previous.basis
+    now_recon = ctx.run.input_hashes(*reconstruct_inputs(ctx, ctx.root / plan.video, ctx.root / plan.modes))
     if basis.get("reconstruct") != now_recon or not (archive / "reconstruct").is_dir():
         return False
     now_calib = ctx.run.input_hashes(*calibrate_inputs(ctx, archive / "reconstruct", obs.folder))
     if basis.get("calibrate") != now_calib:
         return False
-    if previous["verdict"] == "plan-infeasible":
-        now_plan = ctx.run.input_hashes(
-            *plan_inputs(ctx, archive / "calibrate", obs.folder, str(previous.get("plan_modes", "strict")))
-        )
+    if previous.verdict is Verdict.PLAN_INFEASIBLE:
+        modes = previous.plan.plan_modes
+        now_plan = ctx.run.input_hashes(*plan_inputs(ctx, archive / "calibrate", obs.folder, modes))
         if basis.get("plan") != now_plan:
             return False
     return True
 
 
-def _check_intact(ctx: RunContext, record: dict[str, Any]) -> None:
-    for rel, digest in record.get("files", {}).items():
+def _decide_replayed(ctx: RunContext, previous: Attempt) -> None:
+    extra = {} if previous.leg is None else {"leg": previous.leg.to_dict()}
+    ctx.decide(
+        previous.stage,
+        previous.verdict.value,
+        "; ".join(previous.reasons),
+        candidate=previous.candidate,
+        attempt=previous.number,
+        **extra,
+        replayed=True,
+    )
+
+
+def _check_intact(ctx: RunContext, files: Mapping[str, str]) -> None:
+    for rel, digest in files.items():
         path = ctx.root / rel
         if path.exists() and hash_path(path) != digest:
             raise InputFileError(
@@ -262,170 +424,24 @@ def _check_intact(ctx: RunContext, record: dict[str, Any]) -> None:
             )
 
 
-def _discard(ctx: RunContext, records: list[dict[str, Any]]) -> None:
+def _discard(ctx: RunContext, records: Sequence[Attempt]) -> None:
     """Remove the archives of attempts that will be computed again (after checking them)."""
     for record in records:
-        _check_intact(ctx, record)
-        for rel in record.get("files", {}):
+        _check_intact(ctx, record.files)
+        for rel in record.files:
             (ctx.root / rel).unlink(missing_ok=True)
-        archive = record.get("archive")
-        if archive and (ctx.root / archive).is_dir():
-            shutil.rmtree(ctx.root / archive)
+        if record.archive and (ctx.root / record.archive).is_dir():
+            shutil.rmtree(ctx.root / record.archive)
 
 
-# --------------------------------------------------------------------------- the next candidate
-
-
-def _next_attempt(
-    ctx: RunContext,
-    pools: list[ImagineOutcome],
-    tried: list[str],
-    number: int,
-    old: list[Any],
-    replaying: bool,
-) -> _Attempt | None:
-    """The VLM's choice among the valid candidates not yet tried (of the latest pool that has any)."""
-    pool = next((p for p in reversed(pools) if _remaining(p, tried)), None)
-    if pool is None:
-        return None
-    remaining = _remaining(pool, tried)
-    if pool is not pools[0] and len(remaining) == len(_remaining(pool, [])):
-        # a corrective round's own selection comes first, as the imagine stage's did
-        sel = pool.selection
-        chosen_by = f"corrective round selection: {sel.get('reason', '')}"
-        return _Attempt(number, pool.selected, pool.folder / "modes.json", chosen_by)
-    folder = ctx.root / "feedback" / f"attempt-{number}"
-    selection_file, modes_file = folder / "selection.json", folder / "modes.json"
-    basis = hash_config(
-        {"pool": hash_path(pool.folder), "tried": tried, "remaining": [c["name"] for c in remaining]}
-    )
-    previous = old[number - 1] if number <= len(old) else None
-    if (
-        replaying
-        and previous is not None
-        and previous.get("selection_basis") == basis
-        and selection_file.is_file()
-        and modes_file.is_file()
-    ):
-        _check_intact(ctx, {"files": previous.get("selection_files", {})})
-        chosen = read_json(selection_file)
-        candidate = next((c for c in remaining if c["name"] == chosen.get("candidate_name")), None)
-        if candidate is not None:
-            chosen_by = str(chosen.get("chosen_by", ""))
-            ctx.decide(
-                "feedback",
-                "next-candidate",
-                chosen_by,
-                candidate=candidate["name"],
-                attempt=number,
-                replayed=True,
-            )
-            attempt = _Attempt(number, candidate, modes_file, chosen_by, selection_file)
-            return _with_selection(ctx, attempt, basis)
-    imagine = ctx.config.imagine.config
-    prompts = ctx.config.imagine.prompts
-    vlm = ctx.backends.vlm
-    choice = reselect(
-        vlm,
-        prompts,
-        pool.navigation_text,
-        [c["video"] for c in remaining],
-        interval_s=imagine.frame_interval_s,
-        max_frames=imagine.max_frames,
-        seed=imagine.seed,
-    )
-    candidate = remaining[choice.index]
-    chosen_by = f"VLM reselection among {len(remaining)} remaining valid candidate(s): {choice.reason}"
-    duration = float(candidate.get("duration_s") or imagine.duration_s)
-    modes = annotate_modes(
-        vlm,
-        prompts,
-        pool.navigation_text,
-        candidate["video"],
-        duration,
-        interval_s=imagine.frame_interval_s,
-        max_frames=imagine.max_frames,
-        seed=imagine.seed,
-    )
-    folder.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(
-        selection_file,
-        {
-            "round": candidate["round"],
-            "candidate": candidate["candidate"],
-            "candidate_name": candidate["name"],
-            "video": ctx.run.relative(candidate["video"]),
-            "reason": choice.reason,
-            "chosen_by": chosen_by,
-            "from": ctx.run.relative(pool.folder),
-        },
-    )
-    write_json_atomic(modes_file, modes)
-    ctx.decide("feedback", "next-candidate", chosen_by, candidate=candidate["name"], attempt=number)
-    attempt = _Attempt(number, candidate, modes_file, chosen_by, selection_file)
-    return _with_selection(ctx, attempt, basis)
-
-
-def _with_selection(ctx: RunContext, attempt: _Attempt, basis: str) -> _Attempt:
-    files = {}
-    for p in (attempt.selection_file, attempt.modes):
-        if p is not None:
-            files[ctx.run.relative(p)] = hash_path(p)
-    attempt.selection = {"selection_basis": basis, "selection_files": files}
-    return attempt
-
-
-def _doubtful_fallback(ctx: RunContext, pools: list[ImagineOutcome], attempts: list[Any]) -> _Attempt | None:
-    """The first attempt rejected only for doubts, tried again with its doubts accepted (once)."""
-    if any(a.get("chosen_by", "").startswith("doubtful fallback") for a in attempts):
-        return None
-    first = next((a for a in attempts if a.get("verdict") == "rejected" and a.get("doubtful")), None)
-    if first is None:
-        return None
-    candidate = next((c for p in pools for c in p.candidates if c["name"] == first["candidate"]), None)
-    if candidate is None:
-        return None
-    chosen_by = (
-        f"doubtful fallback: no valid candidate without doubts is left; attempt {first['attempt']} "
-        f"({first['candidate']}) is taken with its doubts"
-    )
-    ctx.decide(
-        "feedback", "next-candidate", chosen_by, candidate=first["candidate"], attempt=len(attempts) + 1
-    )
-    number = len(attempts) + 1
-    return _Attempt(number, candidate, ctx.root / first["modes"], chosen_by, tolerate_doubts=True)
-
-
-def _repair_fallback(ctx: RunContext, pools: list[ImagineOutcome], attempts: list[Any]) -> _Attempt | None:
-    """The first attempt the planner could not plan with the video's modes, planned again with
-    mode repair (``[plan] modes = "repair"``), once."""
-    first = next((a for a in attempts if a.get("verdict") == "plan-infeasible"), None)
-    if first is None:
-        return None
-    candidate = next((c for p in pools for c in p.candidates if c["name"] == first["candidate"]), None)
-    if candidate is None:
-        return None
-    number = len(attempts) + 1
-    chosen_by = (
-        f"repair fallback: no candidate could be planned with its video's modes; attempt "
-        f"{first['attempt']} ({first['candidate']}) is planned with mode repair"
-    )
-    ctx.decide("feedback", "next-candidate", chosen_by, candidate=first["candidate"], attempt=number)
-    tolerate = bool(first.get("tolerated_doubts"))
-    return _Attempt(
-        number, candidate, ctx.root / first["modes"], chosen_by, tolerate_doubts=tolerate, plan_modes="repair"
-    )
-
-
-def _remaining(pool: ImagineOutcome, tried: list[str]) -> list[dict[str, Any]]:
-    return [c for c in pool.candidates if c["valid"] and c["video"] is not None and c["name"] not in tried]
+# --------------------------------------------------------------------------- corrective rounds
 
 
 def _corrective_round(
-    ctx: RunContext, obs: Observation, imagined: ImagineOutcome, number: int, tried: list[str]
-) -> ImagineOutcome | None:
-    """One more imagine run with the geometric fix in P_gen and a seed of its own; None when the
-    budget is spent or the round selects nothing (said in the decisions)."""
+    ctx: RunContext, obs: Observation, number: int, tried: Sequence[str]
+) -> tuple[ImagineOutcome, dict[str, Any]] | None:
+    """One more imagine run with the geometric fix in P_gen and a seed of its own, and its ledger
+    entry; None when the budget is spent or the round selects nothing (said in the decisions)."""
     from tadreamer.imagine.errors import ImagineError
 
     base = ctx.config.imagine.config
@@ -454,11 +470,7 @@ def _corrective_round(
     except ImagineError as exc:
         ctx.decide("feedback", "corrective-round-failed", str(exc), round=number)
         return None
-    ctx.run.manifest["feedback"]["corrective"].append(
-        {"round": number, "folder": ctx.run.relative(folder), "seed": config.seed, "reason": reason}
-    )
-    ctx.run.save()
-    return pool
+    return pool, {"round": number, "folder": ctx.run.relative(folder), "seed": config.seed, "reason": reason}
 
 
 def _generations(ctx: RunContext, stage: str) -> int:

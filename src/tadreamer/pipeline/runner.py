@@ -99,7 +99,7 @@ def run_pipeline(
         metrics = dict(document.metrics)
         run.manifest["result"] = {
             "trajectory": "plan/trajectory.json",
-            "candidate": accepted.get("candidate"),
+            "candidate": accepted.candidate,
             "attempts": len(run.manifest.get("feedback", {}).get("attempts", [])),
             "length_m": metrics.get("length_m"),
             "duration_s": metrics.get("duration_s"),

@@ -21,7 +21,7 @@ from tadreamer.io.atomic import read_json, staged_directory, write_json_atomic
 from tadreamer.io.observation import Observation, read_observation
 from tadreamer.io.rundir import StageOutputs
 from tadreamer.pipeline.context import RunContext
-from tadreamer.pipeline.feedback import Grounding, assess, warning_code
+from tadreamer.pipeline.feedback import Grounding, assess
 from tadreamer.pipeline.observation import build_observation
 
 __all__ = [
@@ -428,7 +428,7 @@ def calibrate_reconstruction(
         "overlap": _finite(result.overlap),
         "iterations": int(result.iterations),
         "converged": bool(result.converged),
-        "warnings": [{"code": warning_code(w)[0], "message": warning_code(w)[1]} for w in result.warnings],
+        "warnings": [w.to_dict() for w in result.warnings],
         "grounding": grounding.to_dict(),
         "camera_hfov_deg": None if camera_hfov is None else math.degrees(camera_hfov),
         "image_hfov_deg": math.degrees(image_hfov),
