@@ -246,7 +246,7 @@ def test_an_observation_from_images_without_any_refuses_clearly(tmp_path):
 
     (tmp_path / "empty").mkdir()
     settings = ObservationSettings(frames=tmp_path / "empty", measured=tmp_path / "c.ply")
-    with pytest.raises(InputFileError, match="contains no PNG or JPEG frames"):
+    with pytest.raises(InputFileError, match=r"contains no image frames \(.png, .jpg, .jpeg, .webp\)"):
         build_observation(settings, tmp_path / "out")
 
 

@@ -59,11 +59,11 @@ from tadreamer.imagine.schemas import (
 )
 from tadreamer.imagine.seeds import candidate_seed
 from tadreamer.imagine.video_prompt import VideoPrompt, combine_prompt
+from tadreamer.io.images import IMAGE_MIME
 from tadreamer.io.video import probe_video
 
 __all__ = ["ObservationFrame", "imagine", "run_imagine"]
 
-_IMAGE_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp"}
 
 EventSink = Callable[[ImagineEvent], None]
 
@@ -478,7 +478,7 @@ class _Run:
 def _check_image(path: Path) -> Path:
     if not path.is_file():
         raise InputFileError(path, "image not found" if not path.exists() else "not a file")
-    if path.suffix.lower() not in _IMAGE_MIME:
+    if path.suffix.lower() not in IMAGE_MIME:
         raise InputFileError(path, f"unsupported image type {path.suffix!r}; use PNG, JPEG or WebP")
     from PIL import Image, UnidentifiedImageError
 
@@ -500,7 +500,7 @@ def _check_instruction(text: str) -> str:
 def _image_part(frame: ObservationFrame) -> ImagePart:
     path = _check_image(frame.path)
     label = None if frame.t is None else f"t={frame.t:.2f} s"
-    return ImagePart(path.read_bytes(), _IMAGE_MIME[path.suffix.lower()], label)
+    return ImagePart(path.read_bytes(), IMAGE_MIME[path.suffix.lower()], label)
 
 
 def _spread(frames: Sequence[ObservationFrame], count: int) -> list[ObservationFrame]:

@@ -44,6 +44,7 @@ from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.frames import invert_transform, make_transform, rotation_from_quaternion
 from tadreamer.io.atomic import prepare_output_dir, write_json_atomic
 from tadreamer.io.observation import T_CAM_START, T_START_CAM, ObservationWriter
+from tadreamer.io.odometry import ODOMETRY_FILE, OdometryLog, write_odometry
 from tadreamer.io.ros_messages import (
     DATATYPES,
     CameraInfoMessage,
@@ -776,26 +777,19 @@ def _odometry(
     except MessageDecodeError as exc:
         raise InputFileError(bag.path, f"odometry topic {topic.name!r}: {exc}") from None
     keep = np.flatnonzero(in_window)
-    payload = {
-        "topic": topic.name,
-        "frame_id": track.frame_id,
-        "child_frame_id": track.child_frame_id,
-        "convention": "pose = T_frame_child (position m, orientation quaternion x y z w); "
-        "twist in child_frame_id (m/s, rad/s)",
-        "time_origin_ns": origin,
-        "samples": [
-            {
-                "stamp_ns": int(track.stamp_ns[i]),
-                "t": (int(track.stamp_ns[i]) - origin) / _NS,
-                "position": track.positions[i].tolist(),
-                "orientation_xyzw": track.orientations_xyzw[i].tolist(),
-                "linear_velocity": track.linear_velocities[i].tolist(),
-                "angular_velocity": track.angular_velocities[i].tolist(),
-            }
-            for i in keep
-        ],
-    }
-    write_json_atomic(writer.folder / "odometry.json", payload)
+    log = OdometryLog(
+        source="bag",
+        frame_id=track.frame_id,
+        child_frame_id=track.child_frame_id,
+        time_origin_ns=origin,
+        stamp_ns=track.stamp_ns[keep],
+        positions=track.positions[keep],
+        orientations_xyzw=track.orientations_xyzw[keep],
+        linear_velocities=track.linear_velocities[keep],
+        angular_velocities=track.angular_velocities[keep],
+        topic=topic.name,
+    )
+    write_odometry(writer.folder / ODOMETRY_FILE, log)
     count = len(keep)
 
     # T_world_start: the child's pose at the first image, carried to the camera's start frame.

@@ -23,14 +23,12 @@ import numpy as np
 from tadreamer.errors import ConfigError, InputFileError
 from tadreamer.frames import Frame
 from tadreamer.io.atomic import read_json, staged_directory
+from tadreamer.io.images import IMAGE_SUFFIXES, image_files
 from tadreamer.io.observation import T_CAM_START, Observation, ObservationWriter, read_observation
 from tadreamer.pipeline.config import ObservationSettings
 from tadreamer.types import Intrinsics
 
-__all__ = ["IMAGE_SUFFIXES", "build_observation"]
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-
+__all__ = ["build_observation"]
 
 def build_observation(settings: ObservationSettings, out: Path) -> Observation:
     """Write the observation the settings name into folder ``out`` (replaced); returns it as read."""
@@ -70,9 +68,9 @@ def _from_files(settings: ObservationSettings, out: Path) -> Observation:
     folder = settings.source
     if not folder.is_dir():
         raise InputFileError(folder, "frames folder not found" if not folder.exists() else "not a folder")
-    images = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    images = image_files(folder)
     if not images:
-        raise InputFileError(folder, "contains no PNG or JPEG frames")
+        raise InputFileError(folder, f"contains no image frames ({', '.join(IMAGE_SUFFIXES)})")
     assert settings.measured is not None  # validated
     cloud = read_cloud(settings.measured, nonfinite="drop")
     if cloud.frame is Frame.WORLD:

@@ -302,17 +302,18 @@ class CalibrateOutcome:
 
 
 def _observation_files(obs_folder: Path) -> dict[str, Path]:
+    from tadreamer.io.odometry import ODOMETRY_FILE
+    from tadreamer.io.tof import tof_files
+
     files = {"measured": obs_folder / "measured.ply"}
     for role, name in (
         ("observation", "observation.json"),
         ("camera", "camera.json"),
-        ("odometry", "odometry.json"),
-        ("depth_reference", "tof_depth.npy"),
-        ("depth_camera", "tof_camera.json"),
+        ("odometry", ODOMETRY_FILE),
     ):
         if (obs_folder / name).is_file():
             files[role] = obs_folder / name
-    return files
+    return {**files, **tof_files(obs_folder)}
 
 
 def calibrate_inputs(
@@ -452,25 +453,13 @@ def _depth_errors(obs_folder: Path, imagined: np.ndarray, result: Any) -> dict[s
     intrinsics and ``T_start_tof``, as the simulator writes)."""
     from tadreamer.calibration import depth_errors, render_depth
     from tadreamer.frames import invert_transform, transform_points
-    from tadreamer.types import Intrinsics
+    from tadreamer.io.tof import TOF_DEPTH_FILE, read_tof
 
-    depth_path, camera_path = obs_folder / "tof_depth.npy", obs_folder / "tof_camera.json"
-    if not (depth_path.is_file() and camera_path.is_file()):
+    tof = read_tof(obs_folder)
+    if tof is None:
         return None
-    try:
-        reference = np.load(depth_path).astype(np.float64)
-    except (OSError, ValueError) as exc:
-        raise InputFileError(depth_path, f"not a depth image (.npy): {exc}") from None
-    camera = read_json(camera_path)
-    try:
-        K = Intrinsics.from_dict(camera)
-        T_tof_start = invert_transform(np.asarray(camera["T_start_tof"], dtype=np.float64))
-    except (KeyError, TypeError, ValueError, ValidationError) as exc:
-        raise InputFileError(camera_path, f"needs the ToF intrinsics and T_start_tof ({exc})") from None
-    if reference.shape != (K.height, K.width):
-        raise InputFileError(
-            depth_path, f"is {reference.shape}, but {camera_path.name} says {K.height}×{K.width}"
-        )
+    reference, K = tof.depth.astype(np.float64), tof.intrinsics
+    T_tof_start = invert_transform(tof.T_start_tof)
     before = render_depth(transform_points(T_tof_start, imagined), K)
     after = render_depth(transform_points(T_tof_start, result.apply_points(imagined)), K)
     e0, e1 = depth_errors(before, reference), depth_errors(after, reference)
@@ -478,7 +467,7 @@ def _depth_errors(obs_folder: Path, imagined: np.ndarray, result: Any) -> dict[s
         "reference": reference.astype(np.float32),
         "before": before.astype(np.float32),
         "after": after.astype(np.float32),
-        "summary": {"before": e0.to_dict(), "after": e1.to_dict(), "reference": depth_path.name},
+        "summary": {"before": e0.to_dict(), "after": e1.to_dict(), "reference": TOF_DEPTH_FILE},
     }
 
 

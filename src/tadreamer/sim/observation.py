@@ -40,7 +40,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -48,6 +47,8 @@ from tadreamer.errors import ValidationError
 from tadreamer.frames import Frame, invert_transform, quaternion_from_rotation
 from tadreamer.io.atomic import write_json_atomic
 from tadreamer.io.observation import ObservationWriter
+from tadreamer.io.odometry import ODOMETRY_FILE, OdometryLog, write_odometry
+from tadreamer.io.tof import TofImage, write_tof
 from tadreamer.io.waypoints import write_waypoints
 from tadreamer.sim.camera import CameraConfig, body_pose, camera_pose
 from tadreamer.sim.imagination import Imagination
@@ -92,10 +93,6 @@ class ObservationSummary:
     files: int
     measured_points: int
     tof_valid_pixels: int
-
-
-def _pose_dict(T: np.ndarray) -> dict[str, Any]:
-    return {"position": T[:3, 3].tolist(), "orientation_xyzw": quaternion_from_rotation(T[:3, :3]).tolist()}
 
 
 def write_observation(
@@ -150,13 +147,12 @@ def write_observation(
         obs.set_world(
             est[0], "odometry", frame_id="world", detail="simulated odometry at the first frame (exact)"
         )
-        write_json_atomic(
-            tmp / "odometry.json",
-            {"source": "sim", "frame_id": "world", "child_frame_id": "body",
-             "convention": "pose = T_world_body (position m, orientation quaternion x y z w)",
-             "time_origin_ns": 0,
-             "samples": [{"stamp_ns": stamp, "t": float(t), **_pose_dict(T)}
-                         for stamp, t, T in zip(stamps, times, est, strict=True)]},
+        write_odometry(
+            tmp / ODOMETRY_FILE,
+            OdometryLog(
+                "sim", "world", "body", 0, stamps,
+                [T[:3, 3] for T in est], [quaternion_from_rotation(T[:3, :3]) for T in est],
+            ),
         )  # fmt: skip
         obs.set_instruction(scenario.instruction)
         write_json_atomic(tmp / "scenario.json", {**scenario.to_dict(), "seed": seed})
@@ -171,19 +167,11 @@ def write_observation(
 
 
 def _write_tof(folder: Path, tof: ToFMeasurement, T_world_start: np.ndarray, cfg: ToFConfig) -> None:
-    from PIL import Image
-
-    np.save(folder / "tof_depth.npy", tof.depth)
-    np.save(folder / "tof_confidence.npy", tof.confidence)
-    mm = np.clip(np.round(tof.depth.astype(np.float64) * 1000.0), 0, 65535).astype(np.uint16)
-    Image.fromarray(mm).save(folder / "tof_depth.png")
     T_start_tof = invert_transform(T_world_start) @ tof.T_world_sensor
-    write_json_atomic(
-        folder / "tof_camera.json",
-        {**tof.intrinsics.to_dict(), "K": tof.intrinsics.K.tolist(), "source": "sim", "frame_id": "tof",
-         "T_start_tof": np.round(T_start_tof, 12).tolist(), "depth_png_scale": 1000.0,
-         "model": dict(cfg.__dict__)},
-    )  # fmt: skip
+    image = TofImage(
+        tof.depth, tof.intrinsics, T_start_tof, tof.confidence, "sim", "tof", {"model": dict(cfg.__dict__)}
+    )
+    write_tof(folder, image)
 
 
 def write_imagination(
