@@ -119,7 +119,7 @@ def test_a_changed_planner_option_reruns_only_the_plan(tiny, copy_run):
 def test_an_edited_artifact_stops_the_resume_naming_it(tiny, copy_run):
     run = copy_run()
     edited = run / "calibrate" / "metrics.json"
-    edited.write_text(edited.read_text().replace('"method"', '"methd"'))
+    edited.write_text(edited.read_text().replace('"frame"', '"frme"'))
     before = edited.read_bytes()
     with pytest.raises(PipelineError, match=r"calibrate/metrics\.json: changed since this run's 'calibrate'"):
         run_pipeline(tiny.config(tiny.source, run), resume=True)

@@ -1,4 +1,6 @@
-"""The geometric feedback's attempt records and their file form (``run.json`` ``feedback.attempts``).
+"""The geometric feedback's records and their file forms: the verdict on one calibrated video
+(:class:`Grounding`, ``calibrate/metrics.json`` ``grounding``) and the attempts (``run.json``
+``feedback.attempts``).
 
 An attempt is one candidate video reconstructed, calibrated and (when grounded) planned. What was
 tried (:class:`AttemptPlan`: the candidate, how it was chosen, the planner's mode policy) and how
@@ -26,6 +28,7 @@ __all__ = [
     "AttemptPlan",
     "BlockedLeg",
     "Fallback",
+    "Grounding",
     "Reselection",
     "Verdict",
     "attempt_from_dict",
@@ -33,6 +36,42 @@ __all__ = [
     "read_reselection",
     "write_reselection",
 ]
+
+
+@dataclass(frozen=True)
+class Grounding:
+    """The verdict on one calibrated video: ``usable`` or not; the ``reasons`` that void it (no
+    other candidate can make them acceptable); the ``doubts`` (an unobservable scale axis the route
+    needs: the axis keeps its stage-1 value; another candidate of the same scene may observe it,
+    so a video with doubts gives way to one without, but the last valid candidate is taken with
+    them, said so); the ``notes`` (warnings that only qualify it)."""
+
+    usable: bool
+    reasons: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+    doubts: tuple[str, ...] = ()
+
+    @property
+    def doubtful(self) -> bool:
+        """Only doubts stand against it (no reason voids it)."""
+        return not self.usable and not self.reasons and bool(self.doubts)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "usable": self.usable,
+            "reasons": list(self.reasons),
+            "doubts": list(self.doubts),
+            "notes": list(self.notes),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Grounding:
+        return cls(
+            bool(data["usable"]),
+            tuple(data.get("reasons", ())),
+            tuple(data.get("notes", ())),
+            tuple(data.get("doubts", ())),
+        )
 
 
 class Verdict(str, Enum):

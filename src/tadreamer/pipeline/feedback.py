@@ -29,12 +29,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from tadreamer.calibration_record import CalibrationWarning, WarningCode
-from tadreamer.io.feedback import Attempt, Fallback, Verdict
+from tadreamer.io.feedback import Attempt, Fallback, Grounding, Verdict
 from tadreamer.types import Mode, Waypoints
 
 __all__ = [
@@ -57,42 +56,6 @@ GEOMETRIC_FIX = (
     "Keep the scene's geometry rigid and consistent with the first frame; the camera moves smoothly "
     "from the robot's position, without jumps."
 )
-
-
-@dataclass(frozen=True)
-class Grounding:
-    """The verdict on one calibrated video: ``usable`` or not; the ``reasons`` that void it (no
-    other candidate can make them acceptable); the ``doubts`` (an unobservable scale axis the route
-    needs: the axis keeps its stage-1 value; another candidate of the same scene may observe it,
-    so a video with doubts gives way to one without, but the last valid candidate is taken with
-    them, said so); the ``notes`` (warnings that only qualify it)."""
-
-    usable: bool
-    reasons: tuple[str, ...] = ()
-    notes: tuple[str, ...] = ()
-    doubts: tuple[str, ...] = ()
-
-    @property
-    def doubtful(self) -> bool:
-        """Only doubts stand against it (no reason voids it)."""
-        return not self.usable and not self.reasons and bool(self.doubts)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "usable": self.usable,
-            "reasons": list(self.reasons),
-            "doubts": list(self.doubts),
-            "notes": list(self.notes),
-        }
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> Grounding:
-        return cls(
-            bool(data["usable"]),
-            tuple(data.get("reasons", ())),
-            tuple(data.get("notes", ())),
-            tuple(data.get("doubts", ())),
-        )
 
 
 def assess(

@@ -18,10 +18,11 @@ checking that it is still what the run wrote).
 from __future__ import annotations
 
 import asyncio
+import functools
 import os
 import shutil
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 from tadreamer.errors import InputFileError, TadreamerError, ValidationError
 from tadreamer.io.feedback import (
@@ -54,6 +55,7 @@ from tadreamer.pipeline.feedback import (
 from tadreamer.pipeline.stages import (
     ImagineOutcome,
     calibrate_inputs,
+    calibration_options,
     plan_inputs,
     reconstruct_inputs,
     replace_prompts,
@@ -62,6 +64,9 @@ from tadreamer.pipeline.stages import (
     run_plan,
     run_reconstruct,
 )
+
+if TYPE_CHECKING:
+    from tadreamer.calibration import MeasuredCloud
 
 __all__ = ["GroundingFailedError", "ground_and_plan"]
 
@@ -82,6 +87,7 @@ def ground_and_plan(
     corrective: list[dict[str, Any]] = []
     closed = False  # a corrective round came back empty: the budget is spent or imagine failed
     document: TrajectoryDocument | None = None
+    measured = _prepared_measured(ctx, obs)
     _store(ctx, attempts, corrective)
     while True:
         action = next_action(
@@ -122,7 +128,7 @@ def ground_and_plan(
             if replay:
                 _discard(ctx, replay[plan.number - 1 :])
                 old = ()
-            attempt, document = _run_attempt(ctx, obs, plan)
+            attempt, document = _run_attempt(ctx, obs, plan, measured)
             attempts.append(attempt)
         _store(ctx, attempts, corrective)
 
@@ -293,8 +299,20 @@ def _reselect(
 # --------------------------------------------------------------------------- one attempt
 
 
+def _prepared_measured(ctx: RunContext, obs: Observation) -> Callable[[], MeasuredCloud]:
+    """The observation's measured cloud prepared for calibration on first use, then reused by
+    every candidate (its KD-tree, window and statistics are the same for all)."""
+    from tadreamer.calibration import prepare_measured
+
+    @functools.cache
+    def measured() -> MeasuredCloud:
+        return prepare_measured(obs.measured_in_start(), calibration_options(ctx))
+
+    return measured
+
+
 def _run_attempt(
-    ctx: RunContext, obs: Observation, plan: AttemptPlan
+    ctx: RunContext, obs: Observation, plan: AttemptPlan, measured: Callable[[], MeasuredCloud]
 ) -> tuple[Attempt, TrajectoryDocument | None]:
     """Reconstruct, calibrate and (if grounded) plan one candidate: its record, and the plan's
     document when it was accepted."""
@@ -302,8 +320,11 @@ def _run_attempt(
 
     name, number = plan.candidate, plan.number
     recon = run_reconstruct(ctx, ctx.root / plan.video, ctx.root / plan.modes, name)
-    calib = run_calibrate(ctx, recon.folder, obs)
+    calib = run_calibrate(ctx, recon.folder, obs, measured)
+    calib_folder = ctx.root / "calibrate"
     grounding = calib.grounding
+    if grounding is None:
+        raise InputFileError(calib_folder / "metrics.json", "records no grounding verdict")
     basis = _basis(ctx, plan, obs)
     if not grounding.usable and not (plan.tolerate_doubts and grounding.doubtful):
         why = (*grounding.reasons, *grounding.doubts)
@@ -317,10 +338,10 @@ def _run_attempt(
         doubts = "; ".join(grounding.doubts)
         ctx.decide("calibrate", "accepted-with-doubts", doubts, candidate=name, attempt=number)
     try:
-        document = run_plan(ctx, calib.folder, obs, plan.plan_modes)
+        document = run_plan(ctx, calib_folder, obs, plan.plan_modes)
     except PlanningInfeasibleError as exc:
         leg = BlockedLeg(exc.segment, exc.mode.value, exc.first_waypoint, exc.last_waypoint, exc.reason)
-        plan_basis = ctx.run.input_hashes(*plan_inputs(ctx, calib.folder, obs.folder, plan.plan_modes))
+        plan_basis = ctx.run.input_hashes(*plan_inputs(ctx, calib_folder, obs.folder, plan.plan_modes))
         ctx.decide("plan", "plan-infeasible", str(exc), candidate=name, attempt=number, leg=leg.to_dict())
         # another candidate follows: make room for it
         archived = (

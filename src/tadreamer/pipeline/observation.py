@@ -30,6 +30,7 @@ from tadreamer.types import Intrinsics
 
 __all__ = ["build_observation"]
 
+
 def build_observation(settings: ObservationSettings, out: Path) -> Observation:
     """Write the observation the settings name into folder ``out`` (replaced); returns it as read."""
     if settings.kind == "folder":

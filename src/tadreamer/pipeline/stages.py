@@ -10,22 +10,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.io.atomic import read_json, staged_directory, write_json_atomic
+from tadreamer.io.calibrate_result import CalibrateResult, read_calibrate_result, write_calibrate_result
 from tadreamer.io.observation import Observation, read_observation
 from tadreamer.io.rundir import StageOutputs
 from tadreamer.pipeline.context import RunContext
 from tadreamer.pipeline.feedback import Grounding, assess
 from tadreamer.pipeline.observation import build_observation
 
+if TYPE_CHECKING:
+    from tadreamer.calibration import CalibrationOptions, MeasuredCloud
+
 __all__ = [
-    "CalibrateOutcome",
     "ImagineOutcome",
     "ReconstructOutcome",
     "calibrate_inputs",
@@ -291,16 +293,6 @@ def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -
 # --------------------------------------------------------------------------- calibrate
 
 
-@dataclass(frozen=True, eq=False)
-class CalibrateOutcome:
-    folder: Path
-    metrics: dict[str, Any]
-
-    @property
-    def grounding(self) -> Grounding:
-        return Grounding.from_dict(self.metrics["grounding"])
-
-
 def _observation_files(obs_folder: Path) -> dict[str, Path]:
     from tadreamer.io.odometry import ODOMETRY_FILE
     from tadreamer.io.tof import tof_files
@@ -328,70 +320,79 @@ def calibrate_inputs(
     return files, {"calibrate": ctx.config.calibrate.to_dict(), "feedback": ctx.config.feedback.to_dict()}
 
 
-def run_calibrate(ctx: RunContext, recon_folder: Path, obs: Observation) -> CalibrateOutcome:
+def run_calibrate(
+    ctx: RunContext,
+    recon_folder: Path,
+    obs: Observation,
+    measured: Callable[[], MeasuredCloud] | None = None,
+) -> CalibrateResult:
+    """The calibrate stage into ``calibrate/`` (skipped on resume when its inputs are unchanged);
+    ``measured`` gives the observation's measured cloud prepared once for every candidate."""
     folder = ctx.root / "calibrate"
     files, options = calibrate_inputs(ctx, recon_folder, obs.folder)
 
-    def body(outputs: StageOutputs) -> CalibrateOutcome:
-        from tadreamer.io.calibration import write_calibration
-        from tadreamer.io.waypoints import waypoints_to_dict
-
-        metrics, calibration_doc, calibrated, depth = calibrate_reconstruction(ctx, recon_folder, obs)
-        waypoints_doc = waypoints_to_dict(calibrated)
+    def body(outputs: StageOutputs) -> CalibrateResult:
+        result = calibrate_reconstruction(ctx, recon_folder, obs, measured)
         with staged_directory(folder) as tmp:
-            write_calibration(tmp / "calibration.json", calibration_doc, calibrated)
-            write_json_atomic(tmp / "waypoints.json", waypoints_doc)
-            write_json_atomic(tmp / "metrics.json", metrics)
-            if depth is not None:
-                from tadreamer.io.atomic import atomic_path
-
-                with atomic_path(tmp / "depth_errors.npz") as npz, npz.open("wb") as fh:
-                    np.savez_compressed(fh, **depth)
+            write_calibrate_result(tmp, result)
         outputs.reset()
         outputs.add_files(folder)
+        c = result.calibration
         ctx.run.record_stage(
             "calibrate",
-            method=metrics["method"],
-            rmse=metrics["rmse"],
-            overlap=metrics["overlap"],
-            grounding=metrics["grounding"],
-            timing=metrics["timing"],
+            method=c.method,
+            rmse=_finite(c.rmse),
+            overlap=_finite(c.overlap),
+            grounding=None if result.grounding is None else result.grounding.to_dict(),
+            timing={k: float(v) for k, v in c.timing.items()},
         )
-        return CalibrateOutcome(folder, metrics)
+        return dataclasses.replace(result, folder=folder)
 
-    def describe(o: CalibrateOutcome) -> str:
-        m = o.metrics
-        verdict = "usable" if m["grounding"]["usable"] else "REJECTED"
-        rmse = "n/a" if m["rmse"] is None else f"{m['rmse']:.3f} m"
-        scale = np.round(m["scale"], 3).tolist()
-        return f"scale {scale}, rmse {rmse}, overlap {m['overlap'] or 0:.2f}: {verdict}"
+    def describe(o: CalibrateResult) -> str:
+        c = o.calibration
+        verdict = "usable" if o.usable else "REJECTED"
+        rmse = "n/a" if not math.isfinite(c.rmse) else f"{c.rmse:.3f} m"
+        overlap = c.overlap if math.isfinite(c.overlap) else 0.0
+        scale = [round(float(v), 3) for v in c.scale]
+        return f"scale {scale}, rmse {rmse}, overlap {overlap:.2f}: {verdict}"
 
     return ctx.stage(
         "calibrate",
         files,
         options,
         body,
-        lambda: CalibrateOutcome(folder, read_json(folder / "metrics.json")),
+        lambda: read_calibrate_result(folder),
         folder=folder,
         describe=describe,
     )
 
 
+def calibration_options(ctx: RunContext) -> CalibrationOptions:
+    """The run's ``[calibrate.options]`` as calibration options; a bad one is a ConfigError."""
+    from tadreamer.calibration import CalibrationOptions
+
+    try:
+        return CalibrationOptions.from_dict(dict(ctx.config.calibrate.options))
+    except ValidationError as exc:
+        raise ConfigError(f"[calibrate.options] {exc}") from None
+
+
 def calibrate_reconstruction(
-    ctx: RunContext, recon_folder: Path, obs: Observation
-) -> tuple[dict[str, Any], Any, Any, dict[str, np.ndarray] | None]:
+    ctx: RunContext,
+    recon_folder: Path,
+    obs: Observation,
+    measured: Callable[[], MeasuredCloud] | None = None,
+) -> CalibrateResult:
     """Calibrate ``recon_folder``'s imagined cloud against the observation's measured cloud in
-    ``start``; the metrics (with the grounding verdict), the Calibration, the calibrated waypoints
-    (``start``) and, when the observation has a ToF depth image, the depth-error arrays."""
-    from tadreamer.calibration import CalibrationOptions, calibrate
+    ``start`` (:func:`tadreamer.calibration.stage.calibrate_candidate`) and judge it for the
+    geometric feedback (:func:`~tadreamer.pipeline.feedback.assess`)."""
+    from tadreamer.calibration.stage import calibrate_candidate
     from tadreamer.io.clouds import read_cloud
+    from tadreamer.io.tof import read_tof
     from tadreamer.io.waypoints import read_waypoints
 
     settings, feedback = ctx.config.calibrate, ctx.config.feedback
-    try:
-        options = CalibrationOptions.from_dict(dict(settings.options))
-    except ValidationError as exc:
-        raise ConfigError(f"[calibrate.options] {exc}") from None
+    options = calibration_options(ctx)
     imagined = read_cloud(recon_folder / "imagined.ply")
     waypoints = read_waypoints(recon_folder / "waypoints.json")
     hfov = read_json(recon_folder / "hfov.json")
@@ -400,79 +401,31 @@ def calibrate_reconstruction(
     except (KeyError, TypeError, ValueError):
         raise InputFileError(recon_folder / "hfov.json", "lacks a numeric hfov_deg") from None
     camera_hfov = obs.intrinsics.hfov if settings.camera_hfov and obs.intrinsics is not None else None
-    measured = obs.measured_in_start()
     try:
-        result = calibrate(
-            imagined, measured, image_hfov, method=settings.method, camera_hfov=camera_hfov, options=options
+        result = calibrate_candidate(
+            imagined,
+            waypoints,
+            image_hfov,
+            obs.measured_in_start() if measured is None else measured(),
+            method=settings.method,
+            camera_hfov=camera_hfov,
+            options=options,
+            tof=read_tof(obs.folder),
         )
     except ValidationError as exc:
         raise ConfigError(f"[calibrate] {exc}") from None
-    calibrated = result.apply_waypoints(waypoints)
+    c = result.calibration
     grounding = assess(
-        result.warnings,
-        result.rmse,
-        calibrated,
+        c.warnings,
+        c.rmse,
+        result.waypoints,
         max_rmse_m=feedback.max_rmse_m,
         axis_extent_m=feedback.axis_extent_m,
     )
     if not feedback.enabled and not grounding.usable:
         would = ("feedback disabled; would reject:", *grounding.reasons, *grounding.doubts, *grounding.notes)
         grounding = Grounding(True, (), would)
-    metrics: dict[str, Any] = {
-        "method": result.method,
-        "frame": "start",
-        "scale": [float(v) for v in result.scale],
-        "kappa": result.kappa,
-        "rotation_deg": _rotation_deg(result.rotation),
-        "translation": [float(v) for v in result.translation],
-        "rmse": _finite(result.rmse),
-        "overlap": _finite(result.overlap),
-        "iterations": int(result.iterations),
-        "converged": bool(result.converged),
-        "warnings": [w.to_dict() for w in result.warnings],
-        "grounding": grounding.to_dict(),
-        "camera_hfov_deg": None if camera_hfov is None else math.degrees(camera_hfov),
-        "image_hfov_deg": math.degrees(image_hfov),
-        "imagined_points": len(imagined),
-        "measured_points": len(measured),
-        "timing": {k: float(v) for k, v in result.timing.items()},
-    }
-    # Depth errors from the first frame's points: that view is the ToF's, so a z-buffer of them
-    # has no surface showing through gaps of a nearer one (the fused cloud, thinned, would).
-    frame = imagined.attributes.get("frame")
-    first = imagined.points if frame is None else imagined.points[np.asarray(frame) == 0]
-    depth = _depth_errors(obs.folder, first, result)
-    if depth is not None:
-        metrics["depth"] = depth.pop("summary")
-    return metrics, result, calibrated, depth
-
-
-def _depth_errors(obs_folder: Path, imagined: np.ndarray, result: Any) -> dict[str, Any] | None:
-    """MADE/MARDE of imagined points before and after calibration, rendered into the ToF camera,
-    when the observation has a ToF depth image (``tof_depth.npy`` + ``tof_camera.json`` with its
-    intrinsics and ``T_start_tof``, as the simulator writes)."""
-    from tadreamer.calibration import depth_errors, render_depth
-    from tadreamer.frames import invert_transform, transform_points
-    from tadreamer.io.tof import TOF_DEPTH_FILE, read_tof
-
-    tof = read_tof(obs_folder)
-    if tof is None:
-        return None
-    reference, K = tof.depth.astype(np.float64), tof.intrinsics
-    T_tof_start = invert_transform(tof.T_start_tof)
-    before = render_depth(transform_points(T_tof_start, imagined), K)
-    after = render_depth(transform_points(T_tof_start, result.apply_points(imagined)), K)
-    e0, e1 = depth_errors(before, reference), depth_errors(after, reference)
-    return {
-        "reference": reference.astype(np.float32),
-        "before": before.astype(np.float32),
-        "after": after.astype(np.float32),
-        "summary": {"before": e0.to_dict(), "after": e1.to_dict(), "reference": TOF_DEPTH_FILE},
-    }
-
-
-def _rotation_deg(R: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+    return dataclasses.replace(result, grounding=grounding)
 
 
 def _finite(value: float) -> float | None:

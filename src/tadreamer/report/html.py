@@ -22,6 +22,7 @@ import numpy as np
 
 from tadreamer.errors import InputFileError, TadreamerError
 from tadreamer.io.atomic import read_json, write_text_atomic
+from tadreamer.io.calibrate_result import CalibrateResult
 
 __all__ = ["render_report", "write_report"]
 
@@ -298,40 +299,40 @@ class _Run:
 
     def calibration(self) -> str:
         parts = ["<h2>Calibration: imagined against measured</h2>"]
-        metrics = self._json("calibrate/metrics.json")
-        calib = self._json("calibrate/calibration.json")
-        if not metrics or not calib:
+        from tadreamer.io.calibrate_result import read_calibrate_result
+
+        folder = self.root / "calibrate"
+        if not (folder / "metrics.json").is_file() or not (folder / "calibration.json").is_file():
             parts.append("<p class='note'>No video was calibrated and accepted in this run.</p>")
+            return "\n".join(parts)
+        try:
+            result = read_calibrate_result(folder)
+        except TadreamerError as exc:
+            parts.append(f"<p class='invalid'>The calibration could not be read: {_e(exc)}</p>")
             return "\n".join(parts)
         from tadreamer.io.clouds import read_cloud
         from tadreamer.io.observation import read_observation
         from tadreamer.report.figures import figure_data_uri
         from tadreamer.report.plots import calibration_figure
-        from tadreamer.scaled_transform import ScaledTransform
+        from tadreamer.scaled_transform import rotation_angle
 
-        grounding = metrics.get("grounding", {})
+        c = result.calibration
         rows = [
-            ["method", _e(metrics.get("method"))],
-            ["scale S* (x fwd, y left, z up)", _e(np.round(metrics.get("scale", []), 4).tolist())],
-            ["κ = s_y / s_x", _num(metrics.get("kappa"), 4)],
-            ["rotation", _num(metrics.get("rotation_deg"), 2, "°")],
-            ["translation (m)", _e(np.round(metrics.get("translation", []), 3).tolist())],
-            ["trimmed RMSE", _num(metrics.get("rmse"), 4, " m")],
-            ["overlap", _num(metrics.get("overlap"), 3)],
-            ["iterations / converged", f"{metrics.get('iterations')} / {metrics.get('converged')}"],
-            [
-                "points imagined / measured",
-                f"{metrics.get('imagined_points')} / {metrics.get('measured_points')}",
-            ],
-            [
-                "warnings",
-                _e("; ".join(f"{w['code']}: {w['message']}" for w in metrics.get("warnings", [])) or "none"),
-            ],
+            ["method", _e(c.method)],
+            ["scale S* (x fwd, y left, z up)", _e(np.round(c.scale, 4).tolist())],
+            ["κ = s_y / s_x", _num(c.kappa, 4)],
+            ["rotation", _num(math.degrees(rotation_angle(c.rotation)), 2, "°")],
+            ["translation (m)", _e(np.round(c.translation, 3).tolist())],
+            ["trimmed RMSE", _num(float(c.rmse), 4, " m")],
+            ["overlap", _num(float(c.overlap), 3)],
+            ["iterations / converged", f"{c.iterations} / {c.converged}"],
+            ["points imagined / measured", f"{result.imagined_points} / {result.measured_points}"],
+            ["warnings", _e("; ".join(str(w) for w in c.warnings) or "none")],
             [
                 "grounding",
                 (
                     "<span class='valid'>usable</span>"
-                    if grounding.get("usable")
+                    if result.grounding is not None and result.grounding.usable
                     else "<span class='invalid'>rejected</span>"
                 ),
             ],
@@ -340,12 +341,11 @@ class _Run:
         try:
             imagined = read_cloud(self.root / "reconstruct" / "imagined.ply").points
             obs = read_observation(self.root / "observation")
-            transform = ScaledTransform(calib["scale"], calib["rotation"], calib["translation"])
             fig = calibration_figure(
                 imagined,
                 obs.measured_in_start().points,
-                transform.apply(imagined),
-                summary=f"rmse {_num(metrics.get('rmse'), 3)} m, overlap {_num(metrics.get('overlap'), 2)}",
+                c.apply_points(imagined),
+                summary=f"rmse {_num(float(c.rmse), 3)} m, overlap {_num(float(c.overlap), 2)}",
             )
             parts.append(
                 _img(
@@ -356,13 +356,12 @@ class _Run:
             )
         except (TadreamerError, KeyError, ValueError) as exc:
             parts.append(f"<p class='invalid'>The clouds could not be drawn: {_e(exc)}</p>")
-        parts.append(self._depth(metrics))
+        parts.append(self._depth(result))
         return "\n".join(parts)
 
-    def _depth(self, metrics: Mapping[str, Any]) -> str:
-        depth = metrics.get("depth")
-        path = self.root / "calibrate" / "depth_errors.npz"
-        if not depth or not path.is_file():
+    def _depth(self, result: CalibrateResult) -> str:
+        depth, images = result.depth, result.depth_images
+        if not depth or images is None:
             return (
                 "<h3>Depth errors</h3><p class='note'>The observation has no ToF depth image to compare "
                 "with.</p>"
@@ -370,13 +369,11 @@ class _Run:
         from tadreamer.report.figures import depth_error_figure, figure_data_uri
 
         before, after = depth["before"], depth["after"]
-        with np.load(path) as data:
-            arrays = {k: data[k] for k in ("reference", "before", "after")}
         titles = (
             f"before: MADE {_num(before['made_m'], 3)} m, MARDE {_num(before['marde_percent'], 1)} %",
             f"after: MADE {_num(after['made_m'], 3)} m, MARDE {_num(after['marde_percent'], 1)} %",
         )
-        fig = depth_error_figure(arrays["reference"], arrays["before"], arrays["after"], titles)
+        fig = depth_error_figure(images.reference, images.before, images.after, titles)
         rows = [
             [label, _num(e["made_m"], 3), _num(e["marde_percent"], 2), _e(e["valid_pixels"])]
             for label, e in (("before calibration", before), ("after calibration", after))
