@@ -97,3 +97,70 @@ def test_the_rules_catch_a_violation(tmp_path):
     bad = tmp_path / "bad.py"
     bad.write_text("def f():\n    from tadreamer.sim.scenarios import get_scenario\n")
     assert "tadreamer.sim.scenarios" in _imports(bad)
+
+
+#: Orchestration: sequences the stages, hashes, stores and decides; the numeric work is the stages'.
+ORCHESTRATION = ("pipeline", "batch")
+NUMERIC = ("numpy", "scipy", "open3d", "torch")
+
+
+def _third_party(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module.split(".")[0])
+    return found
+
+
+def test_stage_logic_lives_only_in_the_stage_packages():
+    # the pipeline and batch layers do no numeric work of their own (no array library): clouds,
+    # calibration, depth errors and plans are computed by the stage packages' functions
+    offenders = [
+        f"{module} imports {name}"
+        for module, path in SOURCES.items()
+        if _top(module) in ORCHESTRATION
+        for name in _third_party(path)
+        if name in NUMERIC
+    ]
+    assert not offenders, offenders
+
+
+#: The modules that decide on calibration warnings and attempts (geometric feedback).
+FEEDBACK = ("tadreamer.pipeline.feedback", "tadreamer.pipeline.grounding")
+TEXT_PARSING = {"startswith", "endswith", "partition", "rpartition", "split", "rsplit", "find", "rfind",
+                "search", "match", "fullmatch", "findall"}  # fmt: skip
+
+
+def _parses_text(path: Path) -> list[str]:
+    """What in ``path`` reads a message's wording: the ``re`` module, a ``.message`` attribute,
+    or a string-splitting or -matching method."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import) and any(a.name == "re" for a in node.names):
+            found.append(f"line {node.lineno}: import re")
+        elif isinstance(node, ast.ImportFrom) and node.module == "re":
+            found.append(f"line {node.lineno}: from re import …")
+        elif isinstance(node, ast.Attribute) and node.attr == "message":
+            found.append(f"line {node.lineno}: .message")
+        elif (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr in TEXT_PARSING
+        ):
+            found.append(f"line {node.lineno}: .{node.func.attr}()")
+    return found
+
+
+@pytest.mark.parametrize("module", FEEDBACK)
+def test_the_feedback_decides_on_codes_and_fields_never_on_message_text(module):
+    assert not _parses_text(SOURCES[module]), _parses_text(SOURCES[module])
+
+
+def test_the_text_rule_catches_a_regex_on_a_message(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("import re\ndef axis(w):\n    return re.search('the ([xyz]) scale', w.message)\n")
+    assert len(_parses_text(bad)) == 3

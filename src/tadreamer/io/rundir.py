@@ -111,6 +111,11 @@ def hash_path(path: str | Path) -> str:
         raise InputFileError(exc.filename or p, f"cannot be read ({exc.strerror or exc})") from None
 
 
+def visible_files(folder: Path) -> list[Path]:
+    """The files under ``folder`` that are not hidden (no part of their path starts with "."), sorted."""
+    return [file for _, file in _visible_files(folder)]
+
+
 def _visible_files(folder: Path) -> list[tuple[str, Path]]:
     files = []
     for file in folder.rglob("*"):

@@ -30,8 +30,6 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from tadreamer.calibration_record import CalibrationWarning, WarningCode
 from tadreamer.io.feedback import Attempt, Fallback, Grounding, Verdict
 from tadreamer.types import Mode, Waypoints
@@ -91,7 +89,7 @@ def assess(
 def _axes_the_route_needs(waypoints: Waypoints, extent_m: float) -> dict[str, str]:
     """Axis → why the route depends on its scale."""
     p = waypoints.positions
-    span = p.max(axis=0) - p.min(axis=0) if len(p) else np.zeros(3)
+    span = (p.max(axis=0) - p.min(axis=0)).tolist() if len(p) else [0.0, 0.0, 0.0]
     out = {
         axis: f"the waypoints span {span[k]:.2f} m along it"
         for k, axis in enumerate("xy")

@@ -38,7 +38,7 @@ from tadreamer.io.feedback import (
     write_reselection,
 )
 from tadreamer.io.observation import Observation
-from tadreamer.io.rundir import MANIFEST, hash_config, hash_path
+from tadreamer.io.rundir import MANIFEST, hash_config, hash_path, visible_files
 from tadreamer.io.trajectory import TrajectoryDocument
 from tadreamer.pipeline.context import RunContext
 from tadreamer.pipeline.feedback import (
@@ -389,7 +389,7 @@ def _archive(ctx: RunContext, number: int, stages: tuple[str, ...]) -> dict[str,
             if dest.exists():
                 shutil.rmtree(dest)
             os.replace(source, dest)
-            for f in sorted(p for p in dest.rglob("*") if p.is_file() and not p.name.startswith(".")):
+            for f in visible_files(dest):
                 files[ctx.run.relative(f)] = hash_path(f)
     ctx.run.save()
     return {"archive": ctx.run.relative(target), "stages": entries, "files": files}

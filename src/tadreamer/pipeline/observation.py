@@ -18,12 +18,10 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
-
 from tadreamer.errors import ConfigError, InputFileError
 from tadreamer.frames import Frame
 from tadreamer.io.atomic import read_json, staged_directory
-from tadreamer.io.images import IMAGE_SUFFIXES, image_files
+from tadreamer.io.images import IMAGE_SUFFIXES, image_files, read_rgb
 from tadreamer.io.observation import T_CAM_START, Observation, ObservationWriter, read_observation
 from tadreamer.pipeline.config import ObservationSettings
 from tadreamer.types import Intrinsics
@@ -60,8 +58,6 @@ def _extract_bag(settings: ObservationSettings, out: Path) -> Observation:
 
 
 def _from_files(settings: ObservationSettings, out: Path) -> Observation:
-    from PIL import Image, UnidentifiedImageError
-
     from tadreamer.io.clouds import read_cloud
     from tadreamer.io.extract import read_extrinsics_file
     from tadreamer.io.transforms import TransformGraph, read_transform_file
@@ -83,11 +79,7 @@ def _from_files(settings: ObservationSettings, out: Path) -> Observation:
     with ObservationWriter(out, source="files", force=True, inputs=[("frames", folder)]) as obs:
         obs.describe_frames(kind="color", frame_id="camera", encoding="rgb8", images_from=str(folder))
         for path, stamp in zip(images, stamps, strict=True):
-            try:
-                with Image.open(path) as img:
-                    obs.add_frame(np.asarray(img.convert("RGB")), stamp)
-            except (UnidentifiedImageError, OSError) as exc:
-                raise InputFileError(path, f"not a readable image ({exc})") from None
+            obs.add_frame(read_rgb(path), stamp)
         intrinsics = _intrinsics(settings, images[0])
         if intrinsics is not None:
             obs.set_camera(intrinsics, frame_id="camera")
