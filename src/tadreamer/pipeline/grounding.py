@@ -37,6 +37,7 @@ from tadreamer.io.feedback import (
     read_reselection,
     write_reselection,
 )
+from tadreamer.io.imagine_folder import ImagineCandidate, ImagineFolder
 from tadreamer.io.observation import Observation
 from tadreamer.io.rundir import MANIFEST, hash_config, hash_path, visible_files
 from tadreamer.io.trajectory import TrajectoryDocument
@@ -53,7 +54,6 @@ from tadreamer.pipeline.feedback import (
     next_action,
 )
 from tadreamer.pipeline.stages import (
-    ImagineOutcome,
     calibrate_inputs,
     calibration_options,
     plan_inputs,
@@ -76,13 +76,13 @@ class GroundingFailedError(TadreamerError):
 
 
 def ground_and_plan(
-    ctx: RunContext, obs: Observation, imagined: ImagineOutcome
+    ctx: RunContext, obs: Observation, imagined: ImagineFolder
 ) -> tuple[TrajectoryDocument, Attempt]:
     """The trajectory document and the accepted attempt (see the module docstring)."""
     settings = ctx.config.feedback
     repair = settings.enabled and ctx.config.plan.modes == "repair"
     old = _recorded_attempts(ctx)
-    outcomes: list[ImagineOutcome] = [imagined]
+    outcomes: list[ImagineFolder] = [imagined]
     attempts: list[Attempt] = []
     corrective: list[dict[str, Any]] = []
     closed = False  # a corrective round came back empty: the budget is spent or imagine failed
@@ -150,12 +150,8 @@ def _recorded_attempts(ctx: RunContext) -> tuple[Attempt, ...]:
         raise InputFileError(ctx.root / MANIFEST, f"feedback.attempts: {exc}") from None
 
 
-def _pool(index: int, outcome: ImagineOutcome) -> Pool:
-    return Pool(index, str(outcome.selected["name"]), tuple(c["name"] for c in _valid(outcome)))
-
-
-def _valid(outcome: ImagineOutcome) -> list[dict[str, Any]]:
-    return [c for c in outcome.candidates if c["valid"] and c["video"] is not None]
+def _pool(index: int, outcome: ImagineFolder) -> Pool:
+    return Pool(index, outcome.selected.name, tuple(c.name for c in outcome.usable))
 
 
 # --------------------------------------------------------------------------- what the action tries
@@ -164,7 +160,7 @@ def _valid(outcome: ImagineOutcome) -> list[dict[str, Any]]:
 def _plan(
     ctx: RunContext,
     action: TakeSelection | Reselect | Retry,
-    outcomes: Sequence[ImagineOutcome],
+    outcomes: Sequence[ImagineFolder],
     attempts: Sequence[Attempt],
     replay: Sequence[Attempt],
 ) -> AttemptPlan:
@@ -174,12 +170,13 @@ def _plan(
         pool = outcomes[action.pool]
         origin = "imagine selection" if action.pool == 0 else "corrective round selection"
         chosen = pool.selected
+        assert chosen.video is not None  # a selection has a video
         return AttemptPlan(
             number,
-            chosen["name"],
-            ctx.run.relative(chosen["video"]),
-            ctx.run.relative(pool.folder / "modes.json"),
-            f"{origin}: {pool.selection.get('reason', '')}",
+            chosen.name,
+            ctx.run.relative(chosen.video),
+            ctx.run.relative(pool.modes_file),
+            f"{origin}: {pool.selection.reason}",
         )
     if isinstance(action, Retry):
         first = action.attempt
@@ -211,7 +208,7 @@ def _plan(
 
 def _reselect(
     ctx: RunContext,
-    pool: ImagineOutcome,
+    pool: ImagineFolder,
     names: Sequence[str],
     attempts: Sequence[Attempt],
     number: int,
@@ -223,21 +220,22 @@ def _reselect(
     from tadreamer.imagine import artifacts
     from tadreamer.imagine.requests import request_modes, request_selection
 
-    remaining = [c for c in _valid(pool) if c["name"] in names]
+    remaining = [c for c in pool.usable if c.name in names]
     tried = [a.candidate for a in attempts]
     folder = ctx.root / "feedback" / f"attempt-{number}"
     selection_file, modes_file = folder / "selection.json", folder / "modes.json"
     basis = hash_config(
-        {"pool": hash_path(pool.folder), "tried": tried, "remaining": [c["name"] for c in remaining]}
+        {"pool": hash_path(pool.folder), "tried": tried, "remaining": [c.name for c in remaining]}
     )
     previous = replay[number - 1] if number <= len(replay) else None
 
-    def plan(candidate: dict[str, Any], chosen_by: str) -> AttemptPlan:
+    def plan(candidate: ImagineCandidate, chosen_by: str) -> AttemptPlan:
         files = {ctx.run.relative(p): hash_path(p) for p in (selection_file, modes_file)}
+        assert candidate.video is not None
         return AttemptPlan(
             number,
-            candidate["name"],
-            ctx.run.relative(candidate["video"]),
+            candidate.name,
+            ctx.run.relative(candidate.video),
             ctx.run.relative(modes_file),
             chosen_by,
             selection_file=ctx.run.relative(selection_file),
@@ -253,13 +251,13 @@ def _reselect(
     ):
         _check_intact(ctx, previous.plan.selection_files)
         chosen = read_reselection(selection_file)
-        candidate = next((c for c in remaining if c["name"] == chosen.candidate_name), None)
+        candidate = next((c for c in remaining if c.name == chosen.candidate_name), None)
         if candidate is not None:
             ctx.decide(
                 "feedback",
                 "next-candidate",
                 chosen.chosen_by,
-                candidate=candidate["name"],
+                candidate=candidate.name,
                 attempt=number,
                 replayed=True,
             )
@@ -271,28 +269,29 @@ def _reselect(
     if len(remaining) == 1:  # nothing to compare: no call
         index, reason = 0, "the only valid candidate not yet rejected"
     else:
-        videos = [c["video"] for c in remaining]
+        videos = [c.video for c in remaining if c.video is not None]
         reply = asyncio.run(request_selection(vlm, prompts, navigation, videos, imagine))
         index, reason = int(reply.value.best), str(reply.value.reason)
     candidate = remaining[index]
     chosen_by = f"VLM reselection among {len(remaining)} remaining valid candidate(s): {reason}"
-    duration = float(candidate.get("duration_s") or imagine.duration_s)
-    modes = asyncio.run(request_modes(vlm, prompts, navigation, candidate["video"], duration, imagine))
+    duration = float(candidate.duration_s or imagine.duration_s)
+    assert candidate.video is not None
+    modes = asyncio.run(request_modes(vlm, prompts, navigation, candidate.video, duration, imagine))
     folder.mkdir(parents=True, exist_ok=True)
     write_reselection(
         selection_file,
         Reselection(
-            candidate["round"],
-            candidate["candidate"],
-            candidate["name"],
-            ctx.run.relative(candidate["video"]),
+            candidate.round,
+            candidate.candidate,
+            candidate.name,
+            ctx.run.relative(candidate.video),
             reason,
             chosen_by,
             ctx.run.relative(pool.folder),
         ),
     )
     artifacts.write_modes(folder, modes.value, duration)
-    ctx.decide("feedback", "next-candidate", chosen_by, candidate=candidate["name"], attempt=number)
+    ctx.decide("feedback", "next-candidate", chosen_by, candidate=candidate.name, attempt=number)
     return plan(candidate, chosen_by)
 
 
@@ -319,8 +318,8 @@ def _run_attempt(
     from tadreamer.planning import PlanningInfeasibleError
 
     name, number = plan.candidate, plan.number
-    recon = run_reconstruct(ctx, ctx.root / plan.video, ctx.root / plan.modes, name)
-    calib = run_calibrate(ctx, recon.folder, obs, measured)
+    run_reconstruct(ctx, ctx.root / plan.video, ctx.root / plan.modes, name)
+    calib = run_calibrate(ctx, ctx.root / "reconstruct", obs, measured)
     calib_folder = ctx.root / "calibrate"
     grounding = calib.grounding
     if grounding is None:
@@ -460,7 +459,7 @@ def _discard(ctx: RunContext, records: Sequence[Attempt]) -> None:
 
 def _corrective_round(
     ctx: RunContext, obs: Observation, number: int, tried: Sequence[str]
-) -> tuple[ImagineOutcome, dict[str, Any]] | None:
+) -> tuple[ImagineFolder, dict[str, Any]] | None:
     """One more imagine run with the geometric fix in P_gen and a seed of its own, and its ledger
     entry; None when the budget is spent or the round selects nothing (said in the decisions)."""
     from tadreamer.imagine.errors import ImagineError

@@ -11,25 +11,35 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.io.atomic import read_json, staged_directory, write_json_atomic
 from tadreamer.io.calibrate_result import CalibrateResult, read_calibrate_result, write_calibrate_result
+from tadreamer.io.imagine_folder import ImagineFolder, read_imagine
 from tadreamer.io.observation import Observation, read_observation
+from tadreamer.io.reconstruct_record import (
+    ReconstructRecord,
+    read_reconstruct_record,
+    write_reconstruct_record,
+)
 from tadreamer.io.rundir import StageOutputs
+from tadreamer.io.trajectory import TrajectoryDocument
 from tadreamer.pipeline.context import RunContext
 from tadreamer.pipeline.feedback import Grounding, assess
 from tadreamer.pipeline.observation import build_observation
 
 if TYPE_CHECKING:
     from tadreamer.calibration import CalibrationOptions, MeasuredCloud
+    from tadreamer.imagine.config import ImagineConfig
+    from tadreamer.imagine.prompt_set import PromptSet
+    from tadreamer.planning import RobotConfig
+    from tadreamer.types import PointCloud
 
 __all__ = [
-    "ImagineOutcome",
-    "ReconstructOutcome",
+    "ImagineFolder",
+    "ReconstructRecord",
     "calibrate_inputs",
     "plan_inputs",
     "read_imagine",
@@ -96,64 +106,9 @@ def effective_instruction(ctx: RunContext, obs: Observation) -> str:
 # --------------------------------------------------------------------------- imagine
 
 
-@dataclass(frozen=True, eq=False)
-class ImagineOutcome:
-    """A finished imagine folder as read back: its record (``imagine.json``), the selection, the
-    mode timeline and every candidate (``round``, ``candidate``, ``video`` path, ``valid``,
-    ``violations``, ``duration_s``)."""
-
-    folder: Path
-    record: dict[str, Any]
-    selection: dict[str, Any]
-    modes: dict[str, Any]
-    candidates: tuple[dict[str, Any], ...]
-
-    @property
-    def navigation_text(self) -> str:
-        nav = self.record.get("navigation") or {}
-        return f"Route: {nav.get('route', '')} Mode: {nav.get('mode', '')} Stop: {nav.get('stop', '')}"
-
-    def candidate(self, round_: int, index: int) -> dict[str, Any]:
-        for c in self.candidates:
-            if c["round"] == round_ and c["candidate"] == index:
-                return c
-        raise InputFileError(self.folder, f"has no round-{round_}/candidate-{index}")
-
-    @property
-    def selected(self) -> dict[str, Any]:
-        return self.candidate(int(self.selection["round"]), int(self.selection["candidate"]))
-
-
-def read_imagine(folder: Path) -> ImagineOutcome:
-    """The imagine folder's record, selection, modes and candidates; errors name the file."""
-    record = read_json(folder / "imagine.json")
-    if not isinstance(record, dict) or record.get("status") != "ok":
-        status = record.get("status") if isinstance(record, dict) else None
-        raise InputFileError(folder / "imagine.json", f"records no finished imagine run (status {status!r})")
-    selection = read_json(folder / "selection.json")
-    modes = read_json(folder / "modes.json")
-    prefix = "" if folder.name == "imagine" else f"{folder.name}/"  # corrective rounds: imagine-C/…
-    candidates = []
-    for r in record.get("rounds", []):
-        for c in r.get("candidates", []):
-            path = folder / f"round-{r['round']}" / f"candidate-{c['candidate']}.json"
-            meta = read_json(path) if path.is_file() else {}
-            candidates.append(
-                {
-                    "round": int(r["round"]),
-                    "candidate": int(c["candidate"]),
-                    "name": f"{prefix}round-{r['round']}/candidate-{c['candidate']}",
-                    "video": None if c.get("video") is None else folder / str(c["video"]),
-                    "valid": bool(c.get("valid")),
-                    "violations": list(c.get("violations", [])),
-                    "seed": c.get("seed"),
-                    "duration_s": meta.get("duration_s"),
-                }
-            )
-    return ImagineOutcome(folder, record, selection, modes, tuple(candidates))
-
-
-def imagine_options(ctx: RunContext, instruction: str, config: Any, prompts: Any) -> dict[str, Any]:
+def imagine_options(
+    ctx: RunContext, instruction: str, config: ImagineConfig, prompts: PromptSet
+) -> dict[str, Any]:
     from tadreamer.imagine.prompt_set import PROMPT_NAMES
 
     return {
@@ -170,10 +125,10 @@ def run_imagine(
     *,
     stage: str = "imagine",
     folder: Path | None = None,
-    config: Any = None,
-    prompts: Any = None,
+    config: ImagineConfig | None = None,
+    prompts: PromptSet | None = None,
     extra: dict[str, Any] | None = None,
-) -> ImagineOutcome:
+) -> ImagineFolder:
     """The imagine loop into ``folder`` (default ``imagine/``); a corrective round passes its own
     stage name, folder, loop config and prompts."""
     from tadreamer.imagine import artifacts
@@ -186,7 +141,7 @@ def run_imagine(
     options = {**imagine_options(ctx, instruction, config, prompts), **(extra or {})}
     frames_dir = obs.folder / "frames"
 
-    def body(outputs: StageOutputs) -> ImagineOutcome:
+    def body(outputs: StageOutputs) -> ImagineFolder:
         if folder.exists():
             artifacts.clear_outputs(folder)
         folder.mkdir(parents=True, exist_ok=True)
@@ -222,26 +177,19 @@ def run_imagine(
         options,
         body,
         lambda: read_imagine(folder),
-        describe=lambda o: (
-            f"selected {o.selection['video']} after {len(o.record.get('rounds', []))} round(s)"
-        ),
+        describe=lambda o: f"selected {o.selection.video} after {o.rounds} round(s)",
     )
 
 
 # --------------------------------------------------------------------------- reconstruct
 
 
-@dataclass(frozen=True, eq=False)
-class ReconstructOutcome:
-    folder: Path
-    info: dict[str, Any]
-
-
 def reconstruct_inputs(ctx: RunContext, video: Path, modes: Path) -> tuple[dict[str, Path], dict[str, Any]]:
     return {"video": video, "modes": modes}, {**ctx.config.reconstruct.to_dict()}
 
 
-def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -> ReconstructOutcome:
+def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -> ReconstructRecord:
+    """The reconstruct stage of one candidate video into ``reconstruct/``; its record."""
     from tadreamer.io.video import probe_video
     from tadreamer.reconstruct import reconstruct_video, write_reconstruct_outputs
     from tadreamer.types import ModeTimeline
@@ -250,7 +198,7 @@ def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -
     settings = ctx.config.reconstruct
     files, options = reconstruct_inputs(ctx, video, modes)
 
-    def body(outputs: StageOutputs) -> ReconstructOutcome:
+    def body(outputs: StageOutputs) -> ReconstructRecord:
         info_video = probe_video(video)
         data = read_json(modes)
         try:
@@ -259,34 +207,36 @@ def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -
             raise InputFileError(modes, f"not a mode timeline: {exc}") from None
         backend = ctx.backends.recon
         result = reconstruct_video(video, backend, timeline=timeline, interval_s=settings.interval_s)
-        info = {
-            "candidate": candidate,
-            "video": ctx.run.relative(video),
-            "modes": ctx.run.relative(modes),
-            "backend": backend.name,
-            "source": result.source,
-            "frames": len(result.reconstruction),
-            "points": len(result.cloud),
-            "hfov_deg": result.hfov_deg,
-            "modes_sequence": [m.value for m in result.waypoints.modes],
-            "timing": dict(result.timing),
-        }
+        record = ReconstructRecord(
+            candidate=candidate,
+            video=ctx.run.relative(video),
+            modes=ctx.run.relative(modes),
+            backend=backend.name,
+            source=result.source,
+            frames=len(result.reconstruction),
+            points=len(result.cloud),
+            hfov_deg=result.hfov_deg,
+            modes_sequence=tuple(m.value for m in result.waypoints.modes),
+            timing=dict(result.timing),
+        )
         with staged_directory(folder) as tmp:
             write_reconstruct_outputs(tmp, result)
-            write_json_atomic(tmp / "reconstruct.json", info)
+            write_reconstruct_record(tmp, record)
         outputs.reset()
         outputs.add_files(folder)
-        ctx.run.record_stage("reconstruct", backend=backend.name, candidate=candidate, timing=info["timing"])
-        return ReconstructOutcome(folder, info)
+        ctx.run.record_stage(
+            "reconstruct", backend=backend.name, candidate=candidate, timing=dict(record.timing)
+        )
+        return record
 
     return ctx.stage(
         "reconstruct",
         files,
         options,
         body,
-        lambda: ReconstructOutcome(folder, read_json(folder / "reconstruct.json")),
+        lambda: read_reconstruct_record(folder),
         folder=folder,
-        describe=lambda o: f"{o.info['frames']} frames, {o.info['points']} points ({candidate})",
+        describe=lambda o: f"{o.frames} frames, {o.points} points ({candidate})",
     )
 
 
@@ -435,7 +385,7 @@ def _finite(value: float) -> float | None:
 # --------------------------------------------------------------------------- plan
 
 
-def robot_config(ctx: RunContext) -> Any:
+def robot_config(ctx: RunContext) -> RobotConfig:
     from tadreamer.planning import load_robot_config, robot_config_from_dict
 
     settings = ctx.config.plan
@@ -465,7 +415,9 @@ def plan_inputs(
     return files, options
 
 
-def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str = "strict") -> Any:
+def run_plan(
+    ctx: RunContext, calib_folder: Path, obs: Observation, modes: str = "strict"
+) -> TrajectoryDocument:
     """Plan on the measured cloud in ``world`` through the calibrated waypoints moved into ``world``
     (``T_world_start`` of the observation), with the planner's mode policy ``modes`` (``strict``:
     the video's labels; ``repair``: fly around blocked ground legs). Raises
@@ -478,7 +430,7 @@ def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str =
     folder = ctx.root / "plan"
     files, options = plan_inputs(ctx, calib_folder, obs.folder, modes)
 
-    def body(outputs: StageOutputs) -> Any:
+    def body(outputs: StageOutputs) -> TrajectoryDocument:
         robot = robot_config(ctx)
         start = read_waypoints(calib_folder / "waypoints.json")
         if start.frame is not Frame.START:
@@ -518,7 +470,7 @@ def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str =
         )
         return read_trajectory(folder / "trajectory.json")
 
-    def describe(doc: Any) -> str:
+    def describe(doc: TrajectoryDocument) -> str:
         m = doc.metrics
         length, duration = m.get("length_m", 0), m.get("duration_s", 0)
         return f"{length:.1f} m, {duration:.1f} s, {m.get('takeoffs', 0)} take-off(s)"
@@ -534,13 +486,13 @@ def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str =
     )
 
 
-def replace_prompts(prompts: Any, gen: str) -> Any:
+def replace_prompts(prompts: PromptSet, gen: str) -> PromptSet:
     """``prompts`` with P_gen replaced (a corrective round's generation prompt)."""
     sources = {**prompts.sources, "gen": "pipeline: P_gen + geometric feedback"}
     return dataclasses.replace(prompts, gen=gen, sources=sources)
 
 
-def _imagined_in_world(obs: Observation, calib_folder: Path) -> Any:
+def _imagined_in_world(obs: Observation, calib_folder: Path) -> PointCloud:
     """The calibrated imagined cloud in ``world``: the planner uses it where the sensor measured no
     ground (behind what it saw), with extra clearance and less trust (docs/planning.md)."""
     from tadreamer.frames import Frame

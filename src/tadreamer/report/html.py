@@ -259,13 +259,15 @@ class _Run:
         from tadreamer.types import ModeTimeline
 
         parts = ["<h2>Selected video and mode timeline</h2>"]
-        recon = self._json("reconstruct/reconstruct.json")
-        if not recon:
+        from tadreamer.io.reconstruct_record import RECONSTRUCT_FILE, read_reconstruct_record
+
+        if not (self.root / "reconstruct" / RECONSTRUCT_FILE).is_file():
             parts.append("<p class='note'>No video was reconstructed in this run.</p>")
             return "\n".join(parts)
-        video = self.root / recon["video"]
-        modes = self._json(recon["modes"]) or {}
         try:
+            recon = read_reconstruct_record(self.root / "reconstruct")
+            video = self.root / recon.video
+            modes = self._json(recon.modes) or {}
             from tadreamer.io.video import sample_frames
 
             sampled = sample_frames(video, max(0.5, _duration(modes) / 8))
@@ -275,9 +277,9 @@ class _Run:
                 _img(
                     figure_data_uri(fig),
                     "selected video frames and mode timeline",
-                    f"{_e(recon['candidate'])} ({_e(recon['video'])}); modes from {_e(recon['modes'])}; "
-                    f"reconstructed by {_e(recon.get('backend'))}: {recon.get('frames')} frames, "
-                    f"{recon.get('points')} points, first-frame hfov {_num(recon.get('hfov_deg'), 1, '°')}",
+                    f"{_e(recon.candidate)} ({_e(recon.video)}); modes from {_e(recon.modes)}; "
+                    f"reconstructed by {_e(recon.backend)}: {recon.frames} frames, "
+                    f"{recon.points} points, first-frame hfov {_num(recon.hfov_deg, 1, '°')}",
                 )
             )
         except (TadreamerError, KeyError, ValueError) as exc:
