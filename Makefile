@@ -36,8 +36,10 @@ test-fast: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m tadreamer demo
 
+# ruff, then the type checker (mypy: strict on the core, see [tool.mypy] in pyproject.toml).
 lint: $(STAMP)
 	$(PY) -m ruff check .
+	$(PY) -m mypy
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build dist src/*.egg-info

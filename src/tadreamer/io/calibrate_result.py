@@ -99,8 +99,10 @@ def write_calibrate_result(folder: str | Path, result: CalibrateResult) -> Path:
     if result.depth_images is not None:
         d = result.depth_images
         with atomic_path(root / DEPTH_FILE) as npz, npz.open("wb") as fh:
-            images = {"reference": d.reference, "before": d.before, "after": d.after}
-            np.savez_compressed(fh, **{k: v.astype(np.float32) for k, v in images.items()})
+            f32 = np.float32
+            np.savez_compressed(
+                fh, reference=d.reference.astype(f32), before=d.before.astype(f32), after=d.after.astype(f32)
+            )
     return root
 
 

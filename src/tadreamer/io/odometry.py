@@ -29,7 +29,9 @@ _CONVENTION = (
 
 
 def _array(value: ArrayLike, width: int, dtype: type = np.float64) -> NDArray[Any]:
-    arr = np.asarray(value, dtype=dtype).reshape(-1, width) if width else np.asarray(value, dtype=dtype)
+    arr: NDArray[Any] = np.asarray(value, dtype=dtype)
+    if width:
+        arr = arr.reshape(-1, width)
     arr.setflags(write=False)
     return arr
 
@@ -86,6 +88,10 @@ class OdometryLog:
         }
 
 
+def _optional(rows: list[Any] | None) -> NDArray[np.float64] | None:
+    return None if rows is None else np.array(rows, dtype=np.float64)
+
+
 def write_odometry(path: str | Path, log: OdometryLog) -> Path:
     return write_json_atomic(path, log.to_dict())
 
@@ -107,11 +113,11 @@ def read_odometry(path: str | Path) -> OdometryLog:
             frame_id=str(data["frame_id"]),
             child_frame_id=str(data["child_frame_id"]),
             time_origin_ns=int(data["time_origin_ns"]),
-            stamp_ns=[int(s["stamp_ns"]) for s in samples],
-            positions=[s["position"] for s in samples],
-            orientations_xyzw=[s["orientation_xyzw"] for s in samples],
-            linear_velocities=velocities["linear_velocity"],
-            angular_velocities=velocities["angular_velocity"],
+            stamp_ns=np.array([int(s["stamp_ns"]) for s in samples], dtype=np.int64),
+            positions=np.array([s["position"] for s in samples], dtype=np.float64),
+            orientations_xyzw=np.array([s["orientation_xyzw"] for s in samples], dtype=np.float64),
+            linear_velocities=_optional(velocities["linear_velocity"]),
+            angular_velocities=_optional(velocities["angular_velocity"]),
             topic=data.get("topic"),
         )
     except KeyError as exc:

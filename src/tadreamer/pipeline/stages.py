@@ -322,9 +322,10 @@ def calibration_options(ctx: RunContext) -> CalibrationOptions:
     from tadreamer.calibration import CalibrationOptions
 
     try:
-        return CalibrationOptions.from_dict(dict(ctx.config.calibrate.options))
+        options: CalibrationOptions = CalibrationOptions.from_dict(dict(ctx.config.calibrate.options))
     except ValidationError as exc:
         raise ConfigError(f"[calibrate.options] {exc}") from None
+    return options
 
 
 def calibrate_reconstruction(
