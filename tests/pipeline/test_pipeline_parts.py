@@ -201,6 +201,10 @@ def test_calibration_names_the_axis_of_an_unobservable_warning():
     _, warnings = weak_scale_axes(pair_information(pairs, ScaledTransform.identity(), 1.5), 0.015)
     assert [(w.code, w.axis) for w in warnings] == [(WarningCode.UNOBSERVABLE_AXIS, "z")]
     assert CalibrationWarning.from_dict(warnings[0].to_dict()) == warnings[0]
+    from tadreamer.calibration.problem import axis_spread_warning
+
+    _, spread = axis_spread_warning(ground, 0.05, about_origin=False)
+    assert [(w.code, w.axis) for w in spread] == [(WarningCode.UNOBSERVABLE_AXIS, "z")]
 
 
 def test_a_high_or_missing_residual_rejects_the_video():
