@@ -526,7 +526,7 @@ def options_from_table(table: Any, prefix: str = "", file: str | Path | None = N
         raise (exc.under(prefix) if prefix else exc).at(file) from None
     except (ValidationError, TypeError) as exc:  # a cross-field check: its message names the key
         raise SettingError(prefix, str(exc), file) from None
-    return options  # type: ignore[no-any-return]
+    return options
 
 
 def options_toml(options: CalibrationOptions | None = None) -> str:

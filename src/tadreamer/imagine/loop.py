@@ -50,21 +50,20 @@ from tadreamer.imagine.records import (
     SelectedVideo,
     Spend,
 )
+from tadreamer.imagine.requests import request_modes, request_selection
 from tadreamer.imagine.schemas import (
     Correction,
     Modes,
     NavigationPrompt,
     Verdict,
-    modes_schema,
-    selection_schema,
 )
 from tadreamer.imagine.seeds import candidate_seed
 from tadreamer.imagine.video_prompt import VideoPrompt, combine_prompt
+from tadreamer.io.images import IMAGE_MIME
 from tadreamer.io.video import probe_video
 
 __all__ = ["ObservationFrame", "imagine", "run_imagine"]
 
-_IMAGE_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp"}
 
 EventSink = Callable[[ImagineEvent], None]
 
@@ -338,13 +337,8 @@ class _Run:
         if len(valid) == 1:
             chosen, reason = valid[0], "the only valid candidate of its round"
         else:
-            parts: list[Part] = [TextPart(f"Navigation prompt: {self.nav().text()}")]
-            parts += [
-                self.video_part(self.out / c.video, f"candidate {i}") for i, c in enumerate(valid) if c.video
-            ]
-            reply = await self.vlm.structured(
-                "selection", self.prompts.select, parts, selection_schema(len(valid)), seed=self.config.seed
-            )
+            videos = [self.out / c.video for c in valid if c.video]
+            reply = await request_selection(self.vlm, self.prompts, self.nav().text(), videos, self.config)
             self.spend = self.spend.with_vlm(reply.usage)
             chosen, reason = valid[reply.value.best], reply.value.reason
         assert chosen.video is not None
@@ -375,17 +369,8 @@ class _Run:
         t0 = time.perf_counter()
         assert chosen.video is not None and chosen.duration_s is not None and self.selection is not None
         duration = chosen.duration_s
-        reply = await self.vlm.structured(
-            "modes",
-            self.prompts.modes,
-            [
-                TextPart(f"Navigation prompt: {self.nav().text()}"),
-                TextPart(f"The video is {duration:.2f} s long."),
-                self.video_part(self.out / chosen.video, None),
-            ],
-            modes_schema(duration),
-            seed=self.config.seed,
-        )
+        video = self.out / chosen.video
+        reply = await request_modes(self.vlm, self.prompts, self.nav().text(), video, duration, self.config)
         self.spend = self.spend.with_vlm(reply.usage)
         self.modes = reply.value
         timeline = reply.value.timeline(duration)
@@ -493,7 +478,7 @@ class _Run:
 def _check_image(path: Path) -> Path:
     if not path.is_file():
         raise InputFileError(path, "image not found" if not path.exists() else "not a file")
-    if path.suffix.lower() not in _IMAGE_MIME:
+    if path.suffix.lower() not in IMAGE_MIME:
         raise InputFileError(path, f"unsupported image type {path.suffix!r}; use PNG, JPEG or WebP")
     from PIL import Image, UnidentifiedImageError
 
@@ -515,7 +500,7 @@ def _check_instruction(text: str) -> str:
 def _image_part(frame: ObservationFrame) -> ImagePart:
     path = _check_image(frame.path)
     label = None if frame.t is None else f"t={frame.t:.2f} s"
-    return ImagePart(path.read_bytes(), _IMAGE_MIME[path.suffix.lower()], label)
+    return ImagePart(path.read_bytes(), IMAGE_MIME[path.suffix.lower()], label)
 
 
 def _spread(frames: Sequence[ObservationFrame], count: int) -> list[ObservationFrame]:

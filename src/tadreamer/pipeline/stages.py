@@ -10,24 +10,36 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.io.atomic import read_json, staged_directory, write_json_atomic
+from tadreamer.io.calibrate_result import CalibrateResult, read_calibrate_result, write_calibrate_result
+from tadreamer.io.imagine_folder import ImagineFolder, read_imagine
 from tadreamer.io.observation import Observation, read_observation
+from tadreamer.io.reconstruct_record import (
+    ReconstructRecord,
+    read_reconstruct_record,
+    write_reconstruct_record,
+)
 from tadreamer.io.rundir import StageOutputs
+from tadreamer.io.trajectory import TrajectoryDocument
 from tadreamer.pipeline.context import RunContext
-from tadreamer.pipeline.feedback import Grounding, assess, warning_code
+from tadreamer.pipeline.feedback import Grounding, assess
 from tadreamer.pipeline.observation import build_observation
 
+if TYPE_CHECKING:
+    from tadreamer.calibration import CalibrationOptions, MeasuredCloud
+    from tadreamer.imagine.config import ImagineConfig
+    from tadreamer.imagine.prompt_set import PromptSet
+    from tadreamer.planning import RobotConfig
+    from tadreamer.types import PointCloud
+
 __all__ = [
-    "CalibrateOutcome",
-    "ImagineOutcome",
-    "ReconstructOutcome",
+    "ImagineFolder",
+    "ReconstructRecord",
     "calibrate_inputs",
     "plan_inputs",
     "read_imagine",
@@ -94,64 +106,9 @@ def effective_instruction(ctx: RunContext, obs: Observation) -> str:
 # --------------------------------------------------------------------------- imagine
 
 
-@dataclass(frozen=True, eq=False)
-class ImagineOutcome:
-    """A finished imagine folder as read back: its record (``imagine.json``), the selection, the
-    mode timeline and every candidate (``round``, ``candidate``, ``video`` path, ``valid``,
-    ``violations``, ``duration_s``)."""
-
-    folder: Path
-    record: dict[str, Any]
-    selection: dict[str, Any]
-    modes: dict[str, Any]
-    candidates: tuple[dict[str, Any], ...]
-
-    @property
-    def navigation_text(self) -> str:
-        nav = self.record.get("navigation") or {}
-        return f"Route: {nav.get('route', '')} Mode: {nav.get('mode', '')} Stop: {nav.get('stop', '')}"
-
-    def candidate(self, round_: int, index: int) -> dict[str, Any]:
-        for c in self.candidates:
-            if c["round"] == round_ and c["candidate"] == index:
-                return c
-        raise InputFileError(self.folder, f"has no round-{round_}/candidate-{index}")
-
-    @property
-    def selected(self) -> dict[str, Any]:
-        return self.candidate(int(self.selection["round"]), int(self.selection["candidate"]))
-
-
-def read_imagine(folder: Path) -> ImagineOutcome:
-    """The imagine folder's record, selection, modes and candidates; errors name the file."""
-    record = read_json(folder / "imagine.json")
-    if not isinstance(record, dict) or record.get("status") != "ok":
-        status = record.get("status") if isinstance(record, dict) else None
-        raise InputFileError(folder / "imagine.json", f"records no finished imagine run (status {status!r})")
-    selection = read_json(folder / "selection.json")
-    modes = read_json(folder / "modes.json")
-    prefix = "" if folder.name == "imagine" else f"{folder.name}/"  # corrective rounds: imagine-C/…
-    candidates = []
-    for r in record.get("rounds", []):
-        for c in r.get("candidates", []):
-            path = folder / f"round-{r['round']}" / f"candidate-{c['candidate']}.json"
-            meta = read_json(path) if path.is_file() else {}
-            candidates.append(
-                {
-                    "round": int(r["round"]),
-                    "candidate": int(c["candidate"]),
-                    "name": f"{prefix}round-{r['round']}/candidate-{c['candidate']}",
-                    "video": None if c.get("video") is None else folder / str(c["video"]),
-                    "valid": bool(c.get("valid")),
-                    "violations": list(c.get("violations", [])),
-                    "seed": c.get("seed"),
-                    "duration_s": meta.get("duration_s"),
-                }
-            )
-    return ImagineOutcome(folder, record, selection, modes, tuple(candidates))
-
-
-def imagine_options(ctx: RunContext, instruction: str, config: Any, prompts: Any) -> dict[str, Any]:
+def imagine_options(
+    ctx: RunContext, instruction: str, config: ImagineConfig, prompts: PromptSet
+) -> dict[str, Any]:
     from tadreamer.imagine.prompt_set import PROMPT_NAMES
 
     return {
@@ -168,10 +125,10 @@ def run_imagine(
     *,
     stage: str = "imagine",
     folder: Path | None = None,
-    config: Any = None,
-    prompts: Any = None,
+    config: ImagineConfig | None = None,
+    prompts: PromptSet | None = None,
     extra: dict[str, Any] | None = None,
-) -> ImagineOutcome:
+) -> ImagineFolder:
     """The imagine loop into ``folder`` (default ``imagine/``); a corrective round passes its own
     stage name, folder, loop config and prompts."""
     from tadreamer.imagine import artifacts
@@ -184,7 +141,7 @@ def run_imagine(
     options = {**imagine_options(ctx, instruction, config, prompts), **(extra or {})}
     frames_dir = obs.folder / "frames"
 
-    def body(outputs: StageOutputs) -> ImagineOutcome:
+    def body(outputs: StageOutputs) -> ImagineFolder:
         if folder.exists():
             artifacts.clear_outputs(folder)
         folder.mkdir(parents=True, exist_ok=True)
@@ -220,26 +177,19 @@ def run_imagine(
         options,
         body,
         lambda: read_imagine(folder),
-        describe=lambda o: (
-            f"selected {o.selection['video']} after {len(o.record.get('rounds', []))} round(s)"
-        ),
+        describe=lambda o: f"selected {o.selection.video} after {o.rounds} round(s)",
     )
 
 
 # --------------------------------------------------------------------------- reconstruct
 
 
-@dataclass(frozen=True, eq=False)
-class ReconstructOutcome:
-    folder: Path
-    info: dict[str, Any]
-
-
 def reconstruct_inputs(ctx: RunContext, video: Path, modes: Path) -> tuple[dict[str, Path], dict[str, Any]]:
     return {"video": video, "modes": modes}, {**ctx.config.reconstruct.to_dict()}
 
 
-def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -> ReconstructOutcome:
+def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -> ReconstructRecord:
+    """The reconstruct stage of one candidate video into ``reconstruct/``; its record."""
     from tadreamer.io.video import probe_video
     from tadreamer.reconstruct import reconstruct_video, write_reconstruct_outputs
     from tadreamer.types import ModeTimeline
@@ -248,7 +198,7 @@ def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -
     settings = ctx.config.reconstruct
     files, options = reconstruct_inputs(ctx, video, modes)
 
-    def body(outputs: StageOutputs) -> ReconstructOutcome:
+    def body(outputs: StageOutputs) -> ReconstructRecord:
         info_video = probe_video(video)
         data = read_json(modes)
         try:
@@ -257,62 +207,55 @@ def run_reconstruct(ctx: RunContext, video: Path, modes: Path, candidate: str) -
             raise InputFileError(modes, f"not a mode timeline: {exc}") from None
         backend = ctx.backends.recon
         result = reconstruct_video(video, backend, timeline=timeline, interval_s=settings.interval_s)
-        info = {
-            "candidate": candidate,
-            "video": ctx.run.relative(video),
-            "modes": ctx.run.relative(modes),
-            "backend": backend.name,
-            "source": result.source,
-            "frames": len(result.reconstruction),
-            "points": len(result.cloud),
-            "hfov_deg": result.hfov_deg,
-            "modes_sequence": [m.value for m in result.waypoints.modes],
-            "timing": dict(result.timing),
-        }
+        record = ReconstructRecord(
+            candidate=candidate,
+            video=ctx.run.relative(video),
+            modes=ctx.run.relative(modes),
+            backend=backend.name,
+            source=result.source,
+            frames=len(result.reconstruction),
+            points=len(result.cloud),
+            hfov_deg=result.hfov_deg,
+            modes_sequence=tuple(m.value for m in result.waypoints.modes),
+            timing=dict(result.timing),
+        )
         with staged_directory(folder) as tmp:
             write_reconstruct_outputs(tmp, result)
-            write_json_atomic(tmp / "reconstruct.json", info)
+            write_reconstruct_record(tmp, record)
         outputs.reset()
         outputs.add_files(folder)
-        ctx.run.record_stage("reconstruct", backend=backend.name, candidate=candidate, timing=info["timing"])
-        return ReconstructOutcome(folder, info)
+        ctx.run.record_stage(
+            "reconstruct", backend=backend.name, candidate=candidate, timing=dict(record.timing)
+        )
+        return record
 
     return ctx.stage(
         "reconstruct",
         files,
         options,
         body,
-        lambda: ReconstructOutcome(folder, read_json(folder / "reconstruct.json")),
+        lambda: read_reconstruct_record(folder),
         folder=folder,
-        describe=lambda o: f"{o.info['frames']} frames, {o.info['points']} points ({candidate})",
+        describe=lambda o: f"{o.frames} frames, {o.points} points ({candidate})",
     )
 
 
 # --------------------------------------------------------------------------- calibrate
 
 
-@dataclass(frozen=True, eq=False)
-class CalibrateOutcome:
-    folder: Path
-    metrics: dict[str, Any]
-
-    @property
-    def grounding(self) -> Grounding:
-        return Grounding.from_dict(self.metrics["grounding"])
-
-
 def _observation_files(obs_folder: Path) -> dict[str, Path]:
+    from tadreamer.io.odometry import ODOMETRY_FILE
+    from tadreamer.io.tof import tof_files
+
     files = {"measured": obs_folder / "measured.ply"}
     for role, name in (
         ("observation", "observation.json"),
         ("camera", "camera.json"),
-        ("odometry", "odometry.json"),
-        ("depth_reference", "tof_depth.npy"),
-        ("depth_camera", "tof_camera.json"),
+        ("odometry", ODOMETRY_FILE),
     ):
         if (obs_folder / name).is_file():
             files[role] = obs_folder / name
-    return files
+    return {**files, **tof_files(obs_folder)}
 
 
 def calibrate_inputs(
@@ -327,70 +270,80 @@ def calibrate_inputs(
     return files, {"calibrate": ctx.config.calibrate.to_dict(), "feedback": ctx.config.feedback.to_dict()}
 
 
-def run_calibrate(ctx: RunContext, recon_folder: Path, obs: Observation) -> CalibrateOutcome:
+def run_calibrate(
+    ctx: RunContext,
+    recon_folder: Path,
+    obs: Observation,
+    measured: Callable[[], MeasuredCloud] | None = None,
+) -> CalibrateResult:
+    """The calibrate stage into ``calibrate/`` (skipped on resume when its inputs are unchanged);
+    ``measured`` gives the observation's measured cloud prepared once for every candidate."""
     folder = ctx.root / "calibrate"
     files, options = calibrate_inputs(ctx, recon_folder, obs.folder)
 
-    def body(outputs: StageOutputs) -> CalibrateOutcome:
-        from tadreamer.io.calibration import write_calibration
-        from tadreamer.io.waypoints import waypoints_to_dict
-
-        metrics, calibration_doc, calibrated, depth = calibrate_reconstruction(ctx, recon_folder, obs)
-        waypoints_doc = waypoints_to_dict(calibrated)
+    def body(outputs: StageOutputs) -> CalibrateResult:
+        result = calibrate_reconstruction(ctx, recon_folder, obs, measured)
         with staged_directory(folder) as tmp:
-            write_calibration(tmp / "calibration.json", calibration_doc, calibrated)
-            write_json_atomic(tmp / "waypoints.json", waypoints_doc)
-            write_json_atomic(tmp / "metrics.json", metrics)
-            if depth is not None:
-                from tadreamer.io.atomic import atomic_path
-
-                with atomic_path(tmp / "depth_errors.npz") as npz, npz.open("wb") as fh:
-                    np.savez_compressed(fh, **depth)
+            write_calibrate_result(tmp, result)
         outputs.reset()
         outputs.add_files(folder)
+        c = result.calibration
         ctx.run.record_stage(
             "calibrate",
-            method=metrics["method"],
-            rmse=metrics["rmse"],
-            overlap=metrics["overlap"],
-            grounding=metrics["grounding"],
-            timing=metrics["timing"],
+            method=c.method,
+            rmse=_finite(c.rmse),
+            overlap=_finite(c.overlap),
+            grounding=None if result.grounding is None else result.grounding.to_dict(),
+            timing={k: float(v) for k, v in c.timing.items()},
         )
-        return CalibrateOutcome(folder, metrics)
+        return dataclasses.replace(result, folder=folder)
 
-    def describe(o: CalibrateOutcome) -> str:
-        m = o.metrics
-        verdict = "usable" if m["grounding"]["usable"] else "REJECTED"
-        rmse = "n/a" if m["rmse"] is None else f"{m['rmse']:.3f} m"
-        scale = np.round(m["scale"], 3).tolist()
-        return f"scale {scale}, rmse {rmse}, overlap {m['overlap'] or 0:.2f}: {verdict}"
+    def describe(o: CalibrateResult) -> str:
+        c = o.calibration
+        verdict = "usable" if o.usable else "REJECTED"
+        rmse = "n/a" if not math.isfinite(c.rmse) else f"{c.rmse:.3f} m"
+        overlap = c.overlap if math.isfinite(c.overlap) else 0.0
+        scale = [round(float(v), 3) for v in c.scale]
+        return f"scale {scale}, rmse {rmse}, overlap {overlap:.2f}: {verdict}"
 
     return ctx.stage(
         "calibrate",
         files,
         options,
         body,
-        lambda: CalibrateOutcome(folder, read_json(folder / "metrics.json")),
+        lambda: read_calibrate_result(folder),
         folder=folder,
         describe=describe,
     )
 
 
+def calibration_options(ctx: RunContext) -> CalibrationOptions:
+    """The run's ``[calibrate.options]`` as calibration options; a bad one is a ConfigError."""
+    from tadreamer.calibration import CalibrationOptions
+
+    try:
+        options: CalibrationOptions = CalibrationOptions.from_dict(dict(ctx.config.calibrate.options))
+    except ValidationError as exc:
+        raise ConfigError(f"[calibrate.options] {exc}") from None
+    return options
+
+
 def calibrate_reconstruction(
-    ctx: RunContext, recon_folder: Path, obs: Observation
-) -> tuple[dict[str, Any], Any, Any, dict[str, np.ndarray] | None]:
+    ctx: RunContext,
+    recon_folder: Path,
+    obs: Observation,
+    measured: Callable[[], MeasuredCloud] | None = None,
+) -> CalibrateResult:
     """Calibrate ``recon_folder``'s imagined cloud against the observation's measured cloud in
-    ``start``; the metrics (with the grounding verdict), the Calibration, the calibrated waypoints
-    (``start``) and, when the observation has a ToF depth image, the depth-error arrays."""
-    from tadreamer.calibration import CalibrationOptions, calibrate
+    ``start`` (:func:`tadreamer.calibration.stage.calibrate_candidate`) and judge it for the
+    geometric feedback (:func:`~tadreamer.pipeline.feedback.assess`)."""
+    from tadreamer.calibration.stage import calibrate_candidate
     from tadreamer.io.clouds import read_cloud
+    from tadreamer.io.tof import read_tof
     from tadreamer.io.waypoints import read_waypoints
 
     settings, feedback = ctx.config.calibrate, ctx.config.feedback
-    try:
-        options = CalibrationOptions.from_dict(dict(settings.options))
-    except ValidationError as exc:
-        raise ConfigError(f"[calibrate.options] {exc}") from None
+    options = calibration_options(ctx)
     imagined = read_cloud(recon_folder / "imagined.ply")
     waypoints = read_waypoints(recon_folder / "waypoints.json")
     hfov = read_json(recon_folder / "hfov.json")
@@ -399,91 +352,31 @@ def calibrate_reconstruction(
     except (KeyError, TypeError, ValueError):
         raise InputFileError(recon_folder / "hfov.json", "lacks a numeric hfov_deg") from None
     camera_hfov = obs.intrinsics.hfov if settings.camera_hfov and obs.intrinsics is not None else None
-    measured = obs.measured_in_start()
     try:
-        result = calibrate(
-            imagined, measured, image_hfov, method=settings.method, camera_hfov=camera_hfov, options=options
+        result = calibrate_candidate(
+            imagined,
+            waypoints,
+            image_hfov,
+            obs.measured_in_start() if measured is None else measured(),
+            method=settings.method,
+            camera_hfov=camera_hfov,
+            options=options,
+            tof=read_tof(obs.folder),
         )
     except ValidationError as exc:
         raise ConfigError(f"[calibrate] {exc}") from None
-    calibrated = result.apply_waypoints(waypoints)
+    c = result.calibration
     grounding = assess(
-        result.warnings,
-        result.rmse,
-        calibrated,
+        c.warnings,
+        c.rmse,
+        result.waypoints,
         max_rmse_m=feedback.max_rmse_m,
         axis_extent_m=feedback.axis_extent_m,
     )
     if not feedback.enabled and not grounding.usable:
         would = ("feedback disabled; would reject:", *grounding.reasons, *grounding.doubts, *grounding.notes)
         grounding = Grounding(True, (), would)
-    metrics: dict[str, Any] = {
-        "method": result.method,
-        "frame": "start",
-        "scale": [float(v) for v in result.scale],
-        "kappa": result.kappa,
-        "rotation_deg": _rotation_deg(result.rotation),
-        "translation": [float(v) for v in result.translation],
-        "rmse": _finite(result.rmse),
-        "overlap": _finite(result.overlap),
-        "iterations": int(result.iterations),
-        "converged": bool(result.converged),
-        "warnings": [{"code": warning_code(w)[0], "message": warning_code(w)[1]} for w in result.warnings],
-        "grounding": grounding.to_dict(),
-        "camera_hfov_deg": None if camera_hfov is None else math.degrees(camera_hfov),
-        "image_hfov_deg": math.degrees(image_hfov),
-        "imagined_points": len(imagined),
-        "measured_points": len(measured),
-        "timing": {k: float(v) for k, v in result.timing.items()},
-    }
-    # Depth errors from the first frame's points: that view is the ToF's, so a z-buffer of them
-    # has no surface showing through gaps of a nearer one (the fused cloud, thinned, would).
-    frame = imagined.attributes.get("frame")
-    first = imagined.points if frame is None else imagined.points[np.asarray(frame) == 0]
-    depth = _depth_errors(obs.folder, first, result)
-    if depth is not None:
-        metrics["depth"] = depth.pop("summary")
-    return metrics, result, calibrated, depth
-
-
-def _depth_errors(obs_folder: Path, imagined: np.ndarray, result: Any) -> dict[str, Any] | None:
-    """MADE/MARDE of imagined points before and after calibration, rendered into the ToF camera,
-    when the observation has a ToF depth image (``tof_depth.npy`` + ``tof_camera.json`` with its
-    intrinsics and ``T_start_tof``, as the simulator writes)."""
-    from tadreamer.calibration import depth_errors, render_depth
-    from tadreamer.frames import invert_transform, transform_points
-    from tadreamer.types import Intrinsics
-
-    depth_path, camera_path = obs_folder / "tof_depth.npy", obs_folder / "tof_camera.json"
-    if not (depth_path.is_file() and camera_path.is_file()):
-        return None
-    try:
-        reference = np.load(depth_path).astype(np.float64)
-    except (OSError, ValueError) as exc:
-        raise InputFileError(depth_path, f"not a depth image (.npy): {exc}") from None
-    camera = read_json(camera_path)
-    try:
-        K = Intrinsics.from_dict(camera)
-        T_tof_start = invert_transform(np.asarray(camera["T_start_tof"], dtype=np.float64))
-    except (KeyError, TypeError, ValueError, ValidationError) as exc:
-        raise InputFileError(camera_path, f"needs the ToF intrinsics and T_start_tof ({exc})") from None
-    if reference.shape != (K.height, K.width):
-        raise InputFileError(
-            depth_path, f"is {reference.shape}, but {camera_path.name} says {K.height}×{K.width}"
-        )
-    before = render_depth(transform_points(T_tof_start, imagined), K)
-    after = render_depth(transform_points(T_tof_start, result.apply_points(imagined)), K)
-    e0, e1 = depth_errors(before, reference), depth_errors(after, reference)
-    return {
-        "reference": reference.astype(np.float32),
-        "before": before.astype(np.float32),
-        "after": after.astype(np.float32),
-        "summary": {"before": e0.to_dict(), "after": e1.to_dict(), "reference": depth_path.name},
-    }
-
-
-def _rotation_deg(R: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+    return dataclasses.replace(result, grounding=grounding)
 
 
 def _finite(value: float) -> float | None:
@@ -493,7 +386,7 @@ def _finite(value: float) -> float | None:
 # --------------------------------------------------------------------------- plan
 
 
-def robot_config(ctx: RunContext) -> Any:
+def robot_config(ctx: RunContext) -> RobotConfig:
     from tadreamer.planning import load_robot_config, robot_config_from_dict
 
     settings = ctx.config.plan
@@ -523,7 +416,9 @@ def plan_inputs(
     return files, options
 
 
-def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str = "strict") -> Any:
+def run_plan(
+    ctx: RunContext, calib_folder: Path, obs: Observation, modes: str = "strict"
+) -> TrajectoryDocument:
     """Plan on the measured cloud in ``world`` through the calibrated waypoints moved into ``world``
     (``T_world_start`` of the observation), with the planner's mode policy ``modes`` (``strict``:
     the video's labels; ``repair``: fly around blocked ground legs). Raises
@@ -536,7 +431,7 @@ def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str =
     folder = ctx.root / "plan"
     files, options = plan_inputs(ctx, calib_folder, obs.folder, modes)
 
-    def body(outputs: StageOutputs) -> Any:
+    def body(outputs: StageOutputs) -> TrajectoryDocument:
         robot = robot_config(ctx)
         start = read_waypoints(calib_folder / "waypoints.json")
         if start.frame is not Frame.START:
@@ -576,7 +471,7 @@ def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str =
         )
         return read_trajectory(folder / "trajectory.json")
 
-    def describe(doc: Any) -> str:
+    def describe(doc: TrajectoryDocument) -> str:
         m = doc.metrics
         length, duration = m.get("length_m", 0), m.get("duration_s", 0)
         return f"{length:.1f} m, {duration:.1f} s, {m.get('takeoffs', 0)} take-off(s)"
@@ -592,13 +487,13 @@ def run_plan(ctx: RunContext, calib_folder: Path, obs: Observation, modes: str =
     )
 
 
-def replace_prompts(prompts: Any, gen: str) -> Any:
+def replace_prompts(prompts: PromptSet, gen: str) -> PromptSet:
     """``prompts`` with P_gen replaced (a corrective round's generation prompt)."""
     sources = {**prompts.sources, "gen": "pipeline: P_gen + geometric feedback"}
     return dataclasses.replace(prompts, gen=gen, sources=sources)
 
 
-def _imagined_in_world(obs: Observation, calib_folder: Path) -> Any:
+def _imagined_in_world(obs: Observation, calib_folder: Path) -> PointCloud:
     """The calibrated imagined cloud in ``world``: the planner uses it where the sensor measured no
     ground (behind what it saw), with extra clearance and less trust (docs/planning.md)."""
     from tadreamer.frames import Frame

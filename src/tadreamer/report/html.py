@@ -24,6 +24,7 @@ import numpy as np
 
 from tadreamer.errors import InputFileError, TadreamerError
 from tadreamer.io.atomic import read_json, write_text_atomic
+from tadreamer.io.calibrate_result import CalibrateResult
 
 __all__ = ["render_report", "write_report"]
 
@@ -359,13 +360,15 @@ class _Run:
         from tadreamer.types import ModeTimeline
 
         parts = ["<h2>Selected video and mode timeline</h2>"]
-        recon = self._json("reconstruct/reconstruct.json")
-        if not recon:
+        from tadreamer.io.reconstruct_record import RECONSTRUCT_FILE, read_reconstruct_record
+
+        if not (self.root / "reconstruct" / RECONSTRUCT_FILE).is_file():
             parts.append("<p class='note'>No video was reconstructed in this run.</p>")
             return "\n".join(parts)
-        video = self.root / recon["video"]
-        modes = self._json(recon["modes"]) or {}
         try:
+            recon = read_reconstruct_record(self.root / "reconstruct")
+            video = self.root / recon.video
+            modes = self._json(recon.modes) or {}
             from tadreamer.io.video import sample_frames
 
             sampled = sample_frames(video, max(0.5, _duration(modes) / 8))
@@ -375,9 +378,9 @@ class _Run:
                 _img(
                     figure_data_uri(fig),
                     "selected video frames and mode timeline",
-                    f"{_e(recon['candidate'])} ({_e(recon['video'])}); modes from {_e(recon['modes'])}; "
-                    f"reconstructed by {_e(recon.get('backend'))}: {recon.get('frames')} frames, "
-                    f"{recon.get('points')} points, first-frame hfov {_num(recon.get('hfov_deg'), 1, '°')}",
+                    f"{_e(recon.candidate)} ({_e(recon.video)}); modes from {_e(recon.modes)}; "
+                    f"reconstructed by {_e(recon.backend)}: {recon.frames} frames, "
+                    f"{recon.points} points, first-frame hfov {_num(recon.hfov_deg, 1, '°')}",
                 )
             )
         except (TadreamerError, KeyError, ValueError) as exc:
@@ -412,9 +415,10 @@ class _Run:
         if accepted is None:
             parts.append("<p class='note'>No video was calibrated and accepted in this run.</p>")
         else:
-            parts.append(accepted)
-            metrics = self._json("calibrate/metrics.json") or {}
-            parts.append(self._depth(metrics))
+            block, result = accepted
+            parts.append(block)
+            if result is not None:
+                parts.append(self._depth(result))
         attempts = {int(a.get("attempt", 0)): a for a in self.m.get("feedback", {}).get("attempts", [])}
         folders = sorted(
             (p for p in (self.root / "feedback").glob("attempt-*") if (p / "calibrate").is_dir()),
@@ -433,50 +437,47 @@ class _Run:
                 f"attempt {number}: {a.get('candidate', '?')} — {a.get('verdict', 'not used')}"
                 + (f" ({why})" if why else "")
             )
-            block = self._calibration_block(f"feedback/{folder.name}/", f"attempt {number}")
-            if block is not None:
-                parts.append(f"<h4>{_e(title)}</h4>" + block)
+            attempt = self._calibration_block(f"feedback/{folder.name}/", f"attempt {number}")
+            if attempt is not None:
+                parts.append(f"<h4>{_e(title)}</h4>" + attempt[0])
         return "\n".join(parts)
 
-    def _calibration_block(self, prefix: str, what: str) -> str | None:
+    def _calibration_block(self, prefix: str, what: str) -> tuple[str, CalibrateResult | None] | None:
         """The figures table and the clouds figure of the calibration under ``prefix``
-        (``""``: the run's own calibrate/; ``feedback/attempt-K/``: an attempt's), or None."""
-        metrics = self._json(f"{prefix}calibrate/metrics.json")
-        calib = self._json(f"{prefix}calibrate/calibration.json")
-        if not metrics or not calib:
+        (``""``: the run's own calibrate/; ``feedback/attempt-K/``: an attempt's) with the result
+        read (None when it could not be read: the block says why), or None without one."""
+        from tadreamer.io.calibrate_result import read_calibrate_result
+
+        folder = self.root / f"{prefix}calibrate"
+        if not (folder / "metrics.json").is_file() or not (folder / "calibration.json").is_file():
             return None
+        try:
+            result = read_calibrate_result(folder)
+        except TadreamerError as exc:
+            return f"<p class='invalid'>The calibration could not be read: {_e(exc)}</p>", None
         from tadreamer.io.clouds import read_cloud
         from tadreamer.io.observation import read_observation
         from tadreamer.report.figures import figure_data_uri
         from tadreamer.report.plots import calibration_figure
-        from tadreamer.scaled_transform import ScaledTransform
+        from tadreamer.scaled_transform import rotation_angle
 
-        grounding = metrics.get("grounding", {})
+        c = result.calibration
         rows = [
-            ["method", _e(metrics.get("method"))],
-            ["scale S* (x forward, y left, z up)", _e(np.round(metrics.get("scale", []), 4).tolist())],
-            ["κ = s_y / s_x", _num(metrics.get("kappa"), 4)],
-            ["rotation", _num(metrics.get("rotation_deg"), 2, "°")],
-            ["translation (m)", _e(np.round(metrics.get("translation", []), 3).tolist())],
-            ["trimmed RMSE", _num(metrics.get("rmse"), 4, " m")],
-            ["overlap (share of matched points)", _num(metrics.get("overlap"), 3)],
-            [
-                "iterations / converged",
-                f"{metrics.get('iterations')} / {'yes' if metrics.get('converged') else 'no'}",
-            ],
-            [
-                "points imagined / measured",
-                f"{metrics.get('imagined_points')} / {metrics.get('measured_points')}",
-            ],
-            [
-                "warnings",
-                _e("; ".join(f"{w['code']}: {w['message']}" for w in metrics.get("warnings", [])) or "none"),
-            ],
+            ["method", _e(c.method)],
+            ["scale S* (x forward, y left, z up)", _e(np.round(c.scale, 4).tolist())],
+            ["κ = s_y / s_x", _num(c.kappa, 4)],
+            ["rotation", _num(math.degrees(rotation_angle(c.rotation)), 2, "°")],
+            ["translation (m)", _e(np.round(c.translation, 3).tolist())],
+            ["trimmed RMSE", _num(float(c.rmse), 4, " m")],
+            ["overlap (share of matched points)", _num(float(c.overlap), 3)],
+            ["iterations / converged", f"{c.iterations} / {'yes' if c.converged else 'no'}"],
+            ["points imagined / measured", f"{result.imagined_points} / {result.measured_points}"],
+            ["warnings", _e("; ".join(str(w) for w in c.warnings) or "none")],
             [
                 "grounding",
                 (
                     "<span class='valid'>usable</span>"
-                    if grounding.get("usable")
+                    if result.grounding is not None and result.grounding.usable
                     else "<span class='invalid'>rejected</span>"
                 ),
             ],
@@ -485,13 +486,11 @@ class _Run:
         try:
             imagined = read_cloud(self.root / f"{prefix}reconstruct" / "imagined.ply").points
             obs = read_observation(self.root / "observation")
-            transform = ScaledTransform(calib["scale"], calib["rotation"], calib["translation"])
             fig = calibration_figure(
                 imagined,
                 obs.measured_in_start().points,
-                transform.apply(imagined),
-                summary=f"{what}: RMSE {_num(metrics.get('rmse'), 3)} m, "
-                f"overlap {_num(metrics.get('overlap'), 2)}",
+                c.apply_points(imagined),
+                summary=f"{what}: RMSE {_num(float(c.rmse), 3)} m, overlap {_num(float(c.overlap), 2)}",
             )
             parts.append(
                 _img(
@@ -502,12 +501,11 @@ class _Run:
             )
         except (TadreamerError, KeyError, ValueError) as exc:
             parts.append(f"<p class='invalid'>The clouds could not be drawn: {_e(exc)}</p>")
-        return "\n".join(parts)
+        return "\n".join(parts), result
 
-    def _depth(self, metrics: Mapping[str, Any]) -> str:
-        depth = metrics.get("depth")
-        path = self.root / "calibrate" / "depth_errors.npz"
-        if not depth or not path.is_file():
+    def _depth(self, result: CalibrateResult) -> str:
+        depth, images = result.depth, result.depth_images
+        if not depth or images is None:
             return (
                 "<h3>Depth errors</h3><p class='note'>The observation has no ToF depth image to compare "
                 "with.</p>"
@@ -515,13 +513,11 @@ class _Run:
         from tadreamer.report.figures import depth_error_figure, figure_data_uri
 
         before, after = depth["before"], depth["after"]
-        with np.load(path) as data:
-            arrays = {k: data[k] for k in ("reference", "before", "after")}
         titles = (
             f"before: MADE {_num(before['made_m'], 3)} m, MARDE {_num(before['marde_percent'], 1)} %",
             f"after: MADE {_num(after['made_m'], 3)} m, MARDE {_num(after['marde_percent'], 1)} %",
         )
-        fig = depth_error_figure(arrays["reference"], arrays["before"], arrays["after"], titles)
+        fig = depth_error_figure(images.reference, images.before, images.after, titles)
         rows = [
             [label, _num(e["made_m"], 3), _num(e["marde_percent"], 2), _e(e["valid_pixels"])]
             for label, e in (("before calibration", before), ("after calibration", after))

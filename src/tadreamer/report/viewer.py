@@ -42,7 +42,8 @@ def _rounded(points: NDArray[np.float64], limit: int, seed: int) -> list[list[fl
     if len(p) > limit:
         keep = np.sort(np.random.default_rng(seed).choice(len(p), size=limit, replace=False))
         p = p[keep]
-    return np.round(p, 2).tolist()
+    rounded: list[list[float]] = np.round(p, 2).tolist()
+    return rounded
 
 
 def viewer_html(layers: Sequence[Layer], element_id: str = "td3d") -> str:
