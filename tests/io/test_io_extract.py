@@ -494,7 +494,7 @@ def test_the_sample_bag_script_refuses_to_overwrite(tmp_path, capsys):
     make = _sample_bag_module()
     (tmp_path / "mine.bag").write_text("keep")
     assert make.main([str(tmp_path / "mine.bag"), "--frames", "1"]) == 1
-    assert "mine.bag: already exists" in capsys.readouterr().err
+    assert "mine.bag: exists; pass --force to replace it" in capsys.readouterr().err
     assert (tmp_path / "mine.bag").read_text() == "keep"
     assert make.main([str(tmp_path / "x.bag"), "--frames", "0"]) == 1
     assert "frames must be in [1, 100]" in capsys.readouterr().err

@@ -192,7 +192,7 @@ def test_a_failed_stage_is_reported_with_the_report_written(tiny, tmp_path, monk
     def magic(*args, **kwargs):
         raise ValidationError("magic: the solver refused these clouds")
 
-    monkeypatch.setattr("tadreamer.calibration.calibrate", magic)
+    monkeypatch.setattr("tadreamer.calibration.stage.calibrate", magic)
     run = tmp_path / "run"
     bad = tiny.config(tiny.source, run)
     with pytest.raises(PipelineError, match=r"failed: .*magic.*report: .*report\.html"):
