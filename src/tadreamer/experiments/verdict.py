@@ -19,6 +19,7 @@ from typing import Any
 
 from tadreamer.errors import TadreamerError
 from tadreamer.io.atomic import read_json
+from tadreamer.report.html import verdict_status
 
 __all__ = ["GOAL_TOLERANCE_M", "describe", "judge_sim_run", "sim_judge", "sim_scenario", "verdict_status"]
 
@@ -92,17 +93,6 @@ def judge_sim_run(run: Path) -> dict[str, Any]:
         "exact_min_clearance_m": round(float(figures["exact_min_clearance_m"]), 4),
         "waypoint_error_m": round(float(figures["waypoint_error_m"]), 4),
     }
-
-
-def verdict_status(verdict: Mapping[str, Any]) -> str:
-    """One word for a verdict: ``reached`` (every check passed), else the first failed check's
-    ``missed`` (goal), ``collides``, ``wrong modes``; ``nothing planned`` without a trajectory."""
-    if verdict.get("goal_error_m") is None:
-        return "nothing planned"
-    for key, word in (("reached", "missed"), ("collision_free", "collides"), ("modes", "wrong modes")):
-        if not verdict.get(key):
-            return word
-    return "reached"
 
 
 def describe(verdict: Mapping[str, Any]) -> str:

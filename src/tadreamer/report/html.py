@@ -26,7 +26,7 @@ from tadreamer.errors import InputFileError, TadreamerError
 from tadreamer.io.atomic import read_json, write_text_atomic
 from tadreamer.io.calibrate_result import CalibrateResult
 
-__all__ = ["render_report", "write_report"]
+__all__ = ["render_report", "verdict_status", "write_report"]
 
 _CSS = """
 body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:0;color:#222;background:#fafafa}
@@ -194,7 +194,7 @@ class _Run:
         status = str(self.m.get("status", "unknown"))
         verdict = self.m.get("verdict") or {}
         if verdict and "error" not in verdict:
-            word = _verdict_status(verdict)
+            word = verdict_status(verdict)
             css = "reached" if word == "reached" else "missed"
             return (f"goal {word}" if word in ("reached", "missed") else word), css
         if status != "ok":
@@ -697,9 +697,10 @@ def _plan_failure(manifest: Mapping[str, Any], attempt: int) -> str:
     return ""
 
 
-def _verdict_status(verdict: Mapping[str, Any]) -> str:
-    """One word (as :func:`tadreamer.experiments.verdict.verdict_status`, which a stage may not
-    import): ``reached``, else the first failed check; ``nothing planned`` without a trajectory."""
+def verdict_status(verdict: Mapping[str, Any]) -> str:
+    """One word for a ground-truth verdict (run.json's ``verdict``): ``reached`` (every check
+    passed), else the first failed check's ``missed`` (goal), ``collides``, ``wrong modes``;
+    ``nothing planned`` without a trajectory. The report and the CLI's summary say the same."""
     if verdict.get("goal_error_m") is None:
         return "nothing planned"
     for key, word in (("reached", "missed"), ("collision_free", "collides"), ("modes", "wrong modes")):
