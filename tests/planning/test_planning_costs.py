@@ -63,6 +63,7 @@ def test_curvature_cost_is_exact_curvature_above_standstill():
 
 def test_field_terms(wall_map, rng):
     P = np.column_stack([rng.uniform(5.0, 7.0, 15), rng.uniform(1.0, 7.0, 15), rng.uniform(0.3, 2.4, 15)])
+    P = wall_map.to_local(P)  # the map's fields are in its local frame
     g3 = check(lambda p: costs.clearance_3d_cost(p, wall_map.esdf, 0.6), P, atol=1e-5)
     assert np.any(g3 != 0)
     check(lambda p: costs.clearance_2d_cost(p, wall_map.band, 0.6), P, atol=1e-5)

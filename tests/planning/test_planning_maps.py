@@ -59,18 +59,19 @@ def test_interpolation_is_exact_for_linear_fields():
 
 
 def test_floor_is_ground_and_boxes_are_obstacles(wall_world, wall_map):
-    d_obst = wall_world.clearance(wall_map.obstacle_points)
+    d_obst = wall_world.clearance(wall_map.to_world(wall_map.obstacle_points))
     assert np.all(d_obst < 0.05)  # every obstacle point is on a box
     # ground points are the floor (and box sides below max_step): never a box top
-    assert np.mean(wall_map.ground_points[:, 2] > 0.15) < 0.005
-    floor = wall_world.clearance(wall_map.ground_points) > 0.05
+    ground = wall_map.to_world(wall_map.ground_points)
+    assert np.mean(ground[:, 2] > 0.15) < 0.005
+    floor = wall_world.clearance(ground) > 0.05
     assert floor.mean() > 0.85
 
 
 def test_distance_field_is_conservative_against_exact_geometry(wall_world, wall_map, rng):
     q = np.column_stack([rng.uniform(0, 12, 4000), rng.uniform(0, 8, 4000), rng.uniform(0.2, 2.5, 4000)])
     exact = wall_world.clearance(q)
-    d, _ = wall_map.esdf.query(q)
+    d, _ = wall_map.esdf.query(wall_map.to_local(q))
     near = (exact > 0) & (exact < wall_map.esdf.max_distance - 0.1)  # inside the truncation
     err = d[near] - exact[near]
     assert err.max() < 0.06  # never claims more room than about half a voxel
@@ -79,9 +80,10 @@ def test_distance_field_is_conservative_against_exact_geometry(wall_world, wall_
 
 def test_band_field_blocks_the_wall_but_not_the_floor(wall_map):
     band = wall_map.band
-    d_wall, _ = band.query(np.array([[6.0, 4.0]]))
-    d_open, _ = band.query(np.array([[3.0, 3.0]]))
+    d_wall, _ = band.query(wall_map.to_local(np.array([[6.0, 4.0]])))
+    d_open, _ = band.query(wall_map.to_local(np.array([[3.0, 3.0]])))
     assert d_wall[0] < 0 and d_open[0] > 0.5
     t = wall_map.terrain
-    on_floor, off_map = t.cell_values(t.traversable_terrain, np.array([[3.0, 3.0], [-0.5, -0.5]]))
+    probe = wall_map.to_local(np.array([[3.0, 3.0], [-0.5, -0.5]]))
+    on_floor, off_map = t.cell_values(t.traversable_terrain, probe)
     assert on_floor and not off_map  # the robot never rolls off the scanned extent

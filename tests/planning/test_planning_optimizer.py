@@ -16,11 +16,11 @@ from tadreamer.types import Mode
 @pytest.fixture
 def problem(wall_map):
     robot = RobotConfig()
-    poly = np.array([[1.5, 2.0, 0.2], [3.0, 5.5, 0.2], [5.0, 6.5, 0.2]])
+    poly = wall_map.to_local(np.array([[1.5, 2.0, 0.2], [3.0, 5.5, 0.2], [5.0, 6.5, 0.2]]))
     length = float(np.sum(np.linalg.norm(np.diff(poly, axis=0), axis=1)))
     n, dt, pt, ps = allocate(length, 0.7, 0.7, 0.25)
     Q = initial_control_points(poly, n, (pt, ps))
-    refs = np.array([[3.0, 5.5, 0.2]])
+    refs = wall_map.to_local(np.array([[3.0, 5.5, 0.2]]))
     return PieceProblem(Mode.GROUND, Q, dt, refs, np.array([0.5 * (n - 3)]), wall_map, robot)
 
 

@@ -185,10 +185,14 @@ def test_explain_ground_cell_names_the_cause(wall_map, wall_world):
 
     robot = RobotConfig()
     wall_x = wall_world.wall_x
-    assert explain_ground_cell(wall_map, np.array([wall_x, 4.0]), 0.35, robot) == "is inside an obstacle"
-    near = explain_ground_cell(wall_map, np.array([wall_x - 0.4, 4.0]), 0.35, robot)
+
+    def why(x: float, y: float) -> str:  # the map works in its local frame
+        return explain_ground_cell(wall_map, wall_map.to_local(np.array([x, y])), 0.35, robot)
+
+    assert why(wall_x, 4.0) == "is inside an obstacle"
+    near = why(wall_x - 0.4, 4.0)
     assert near.startswith("is 0.") and "from an obstacle, closer than the body's 0.35 m clearance" in near
-    assert "no measured ground" in explain_ground_cell(wall_map, np.array([-0.8, 4.0]), 0.35, robot)
+    assert "no measured ground" in why(-0.8, 4.0)
 
 
 #: The trajectory JSON's metrics keys, in order (a file contract: extend, don't break).

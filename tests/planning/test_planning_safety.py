@@ -46,15 +46,15 @@ def test_a_ceiling_seen_from_below_is_an_overhead_obstacle(name):
     robot = scenario_robot(scenario)
     cloud, origin = start_frame_cloud(scenario)
     world = build_map(cloud, robot, include=scenario.route.positions, viewpoints=origin)
-    top = world.overhead_points
+    top = world.to_world(world.overhead_points)  # the map's arrays are local
     assert len(top) > 100 and np.median(top[:, 2]) == pytest.approx(CEILING[name], abs=0.05)
     # the ceiling is not ground (a stray point or two where it meets a wall at most), and the
     # space above it (never seen) is occupied
-    assert np.sum(world.ground_points[:, 2] > CEILING[name] - 0.5) <= 2
+    assert np.sum(world.to_world(world.ground_points)[:, 2] > CEILING[name] - 0.5) <= 2
     mid = top[np.abs(top[:, 1]) < 1.5]  # away from the side walls
     mid = mid[np.abs(mid[:, 0] - np.median(mid[:, 0])) < 0.5]  # and from the seen band's edges
     above = np.column_stack([mid[:, :2], np.full(len(mid), CEILING[name] + 0.5)])
-    assert len(mid) > 20 and np.all(world.esdf.query(above)[0] < 0.0)
+    assert len(mid) > 20 and np.all(world.esdf.query(world.to_local(above))[0] < 0.0)
     # so the plan fails honestly (nothing measured behind the barrier) rather than land on top
     with pytest.raises(PlanningInfeasibleError, match="no measured ground"):
         plan(cloud, scenario.route, robot, viewpoints=origin)
@@ -160,7 +160,8 @@ def test_a_landing_is_only_on_ground_connected_to_the_next_ground_waypoint():
     # are on the terrace, which the robot cannot roll down from (0.3 m step, 35° ramp)
     robot = RobotConfig()
     world = build_map(_two_levels(35.0), robot, include=np.array([[1.0, 3.0, 0.0], [6.4, 3.0, 0.0]]))
-    h = world.terrain.height_at(np.array([[1.0, 3.0], [6.4, 3.0]]))[0] + robot.ride_height
+    h = world.terrain.height_at(world.to_local(np.array([[1.0, 3.0], [6.4, 3.0]])))[0]
+    h = h + world.offset[2] + robot.ride_height
     wps = Waypoints.from_arrays(
         "world",
         [0, 1, 2],

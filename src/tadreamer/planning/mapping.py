@@ -1,12 +1,13 @@
 """The planner's map, built once from a measured cloud and reused for every plan on it.
 
-Steps of :func:`build_map`: 1. keep the cloud within ``planner.corridor`` of the mission's legs
-and check the grid's size before allocating it; 2. shift to a local origin when the coordinates
-are large (UTM); 3. what the sensor saw: surfaces seen from below and free space along its rays
-(:mod:`.visibility`, when the viewpoints are known); 4. ground and obstacles, the start's
-footprint as ground, the calibrated imagination where the measurement has no ground
-(:mod:`.terrain`); 5. occupancy (overhead shadows, imagined obstacles with their margin, unknown
-space by ``planner.unknown``), the 3-D distance field and the ground band field (:mod:`.esdf`).
+Steps of :func:`build_map`: 1. shift to a local origin (the first waypoint; see
+:func:`_local_origin`); 2. keep the cloud within ``planner.corridor`` of the mission's legs
+and check the grid's size before allocating it; 3. what the sensor saw: surfaces seen from
+below and free space along its rays (:mod:`.visibility`, when the viewpoints are known);
+4. ground and obstacles, the start's footprint as ground, the calibrated imagination where the
+measurement has no ground (:mod:`.terrain`); 5. occupancy (overhead shadows, imagined obstacles
+with their margin, unknown space by ``planner.unknown``), the 3-D distance field and the ground
+band field (:mod:`.esdf`).
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ from tadreamer.types import PointCloud
 
 __all__ = ["MapTooLargeError", "PlanningMap", "build_map"]
 
-#: Coordinates larger than this (m) are planned relative to a local origin (UTM eastings, northings).
+#: Without waypoints, coordinates larger than this (m) are mapped relative to a rounded local
+#: origin (UTM eastings, northings).
 LOCAL_ORIGIN_ABOVE_M = 1.0e4
 #: Measured ground this far (m) beyond the start's footprint must agree with the start's height.
 FOOTPRINT_CHECK_M = 1.0
@@ -54,7 +56,7 @@ class PlanningMap:
     """Terrain, 3-D signed distance field and ground band field over one box.
 
     The grids and every array here are in the map's local frame: ``world = local + offset``
-    (``offset`` (3,) m is zero unless the input coordinates are large, e.g. UTM). ``plan``
+    (``offset`` (3,) m is the first waypoint; see :func:`_local_origin`). ``plan``
     takes and returns ``world`` coordinates and does the shift itself.
 
     ``ground_points`` and ``obstacle_points`` (M, 3, local) are the measured points split by the
@@ -164,26 +166,28 @@ def build_map(
             "without them): pass viewpoints, or use planner.unknown = 'free'"
         )
     t0 = time.perf_counter()
-    extra = np.zeros((0, 3)) if include is None else np.asarray(include, dtype=np.float64).reshape(-1, 3)
-    # 1. the corridor and the grid's size, before anything large is allocated
-    keep = _corridor(cloud.points, extra, opts.corridor, opts.resolution)
-    pts_w = cloud.points[keep]
-    if len(pts_w) == 0:
+    extra_w = np.zeros((0, 3)) if include is None else np.asarray(include, dtype=np.float64).reshape(-1, 3)
+    # 1. the local origin: every later number is relative to it (see _local_origin)
+    offset = _local_origin(cloud.points, extra_w)
+    points = cloud.points - offset if np.any(offset) else cloud.points
+    extra = extra_w - offset
+    # 2. the corridor and the grid's size, before anything large is allocated
+    keep = _corridor(points, extra, opts.corridor, opts.resolution)
+    pts = points[keep]
+    if len(pts) == 0:
         raise ValidationError(
             f"no map point lies within planner.corridor = {opts.corridor:g} m of the mission"
         )
-    im_w = np.zeros((0, 3))
+    im_pts = np.zeros((0, 3))
     if imagined is not None and len(imagined):
-        im_w = imagined.points[_corridor(imagined.points, extra, opts.corridor, opts.resolution)]
-    allp = np.concatenate([pts_w, im_w, extra])
+        im_local = imagined.points - offset
+        im_pts = im_local[_corridor(im_local, extra, opts.corridor, opts.resolution)]
+    allp = np.concatenate([pts, im_pts, extra])
     lo = allp.min(axis=0) - opts.margin
     hi = allp.max(axis=0) + opts.margin
     hi[2] += robot.takeoff_height + robot.radius
     lo[2] -= robot.radius
-    _check_size(lo, hi, robot, cloud.points, extra)
-    # 2. local origin
-    offset = _local_origin(lo, hi)
-    pts, im_pts, lo, hi = pts_w - offset, im_w - offset, lo - offset, hi - offset
+    _check_size(lo, hi, robot, points, extra)
     res = opts.resolution
     grid2 = Grid.covering(lo[:2], hi[:2], res)
     grid3 = Grid(
@@ -331,9 +335,20 @@ def _check_size(
     )
 
 
-def _local_origin(lo: FloatArray, hi: FloatArray) -> FloatArray:
-    """Zero, or (per axis whose coordinates exceed ``LOCAL_ORIGIN_ABOVE_M``) the box centre
-    rounded to 100 m, so local coordinates stay small and exact."""
+def _local_origin(points: FloatArray, include: FloatArray) -> FloatArray:
+    """The map's local origin (3,) m in the input frame: the first mission point when there is
+    one, else zero or (per axis whose coordinates exceed ``LOCAL_ORIGIN_ABOVE_M``, e.g. UTM) the
+    cloud's box centre rounded to 100 m.
+
+    Anchoring at the first waypoint makes the plan independent of the frame it is given in, to
+    the last bit: for coordinates of one region, ``x - w`` is exact (Sterbenz), so the same
+    mission in UTM or recentred on any of its own points gives identical local numbers, and the
+    optimiser (whose line search amplifies last-bit differences into centimetres) takes the
+    same path. Small coordinates anchored this way keep their precision as well.
+    """
+    if len(include):
+        return include[0].copy()
+    lo, hi = points.min(axis=0), points.max(axis=0)
     centre = 0.5 * (lo + hi)
     big = np.maximum(np.abs(lo), np.abs(hi)) > LOCAL_ORIGIN_ABOVE_M
     return np.where(big, np.round(centre / 100.0) * 100.0, 0.0)
