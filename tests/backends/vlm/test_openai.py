@@ -162,6 +162,25 @@ def test_dashscope_hosts_default_to_json_object():
     assert OpenAIVLM("llava", "http://localhost:11434/v1", env=env).structured_output == "json_schema"
 
 
+@pytest.mark.parametrize(
+    "url",
+    [
+        "https://dashscope-intl.aliyuncs.com/compatible-mode/v1",
+        "https://dashscope-us.aliyuncs.com/compatible-mode/v1",
+        "https://cn-hongkong.dashscope.aliyuncs.com/compatible-mode/v1",
+        # Model Studio's recommended workspace-dedicated and trial domains (Base URL overview)
+        "https://ws-1a2b3c.cn-beijing.maas.aliyuncs.com/compatible-mode/v1",
+        "https://ws-1a2b3c.ap-southeast-1.maas.aliyuncs.com/compatible-mode/v1",
+        "https://trial.cn-beijing.maas.aliyuncs.com/compatible-mode/v1",
+    ],
+)
+def test_every_model_studio_host_defaults_to_json_object(url):
+    # strict json_schema is documented for some text models only: a Qwen-VL call would be refused
+    vlm = OpenAIVLM("qwen-vl-max", url, env={"OPENAI_API_KEY": FAKE_KEY})
+    assert vlm.structured_output == "json_object"
+
+
+
 def test_429_is_retried_by_the_sdk_and_counted():
     server = Server(
         httpx.Response(429, headers={"retry-after-ms": "1"}, json={"error": {"message": "slow down"}}),

@@ -52,7 +52,8 @@ DASHSCOPE_COMPATIBLE_URL = "https://dashscope.aliyuncs.com/compatible-mode/v1"
 
 #: How the reply is constrained: a JSON schema (OpenAI, vLLM, Ollama >= 0.5), or only "a JSON
 #: object" with the schema in the system prompt (DashScope's Qwen-VL models). "auto" picks
-#: json_object for DashScope hosts and json_schema elsewhere.
+#: json_object for Alibaba Cloud Model Studio hosts (``*.aliyuncs.com``: the DashScope and the
+#: workspace ``*.maas.aliyuncs.com`` domains) and json_schema elsewhere.
 StructuredOutput = Literal["auto", "json_schema", "json_object"]
 
 
@@ -277,8 +278,18 @@ def _usage(completion: Any, requests: int) -> Usage:
 
 
 def _auto_mode(base_url: str | None) -> Literal["json_schema", "json_object"]:
-    host = (urlsplit(base_url).hostname or "") if base_url else ""
-    return "json_object" if "dashscope" in host else "json_schema"
+    """json_object on Alibaba Cloud Model Studio, json_schema elsewhere.
+
+    Model Studio's OpenAI-compatible hosts are the shared DashScope domains
+    (``dashscope[-intl|-us].aliyuncs.com``, ``cn-hongkong.dashscope.aliyuncs.com``) and the
+    recommended workspace and trial domains (``{WorkspaceId}.{region}.maas.aliyuncs.com``,
+    ``trial.{region}.maas.aliyuncs.com``); its docs support strict ``json_schema`` only for some
+    text models, so a Qwen-VL call with it would be refused. Every ``*.aliyuncs.com`` host, and
+    any host naming "dashscope" (a proxy in front of it), is treated as Model Studio.
+    """
+    host = ((urlsplit(base_url).hostname or "") if base_url else "").lower().rstrip(".")
+    model_studio = "dashscope" in host or host == "aliyuncs.com" or host.endswith(".aliyuncs.com")
+    return "json_object" if model_studio else "json_schema"
 
 
 def _public_url(url: str | None) -> str | None:
