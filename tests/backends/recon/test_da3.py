@@ -138,7 +138,7 @@ def test_a_checkpoint_saved_like_the_release_loads_back(da3, frames, prediction,
 
 def test_wrong_or_missing_weights_say_what_to_do(da3, tmp_path):
     module, net, _ = da3
-    with pytest.raises(ConfigError, match=r"no weights for da3-large: download depth-anything/DA3-LARGE"):
+    with pytest.raises(ConfigError, match=r"no weights for da3-large: download depth-anything/DA3-LARGE-1\.1 .*the older depth-anything/DA3-LARGE,"):
         module.resolve_weights("da3-large", None, cache_dir=tmp_path / "empty-hub")
     with pytest.raises(InputFileError, match="weights not found"):
         module.resolve_weights("da3-small", tmp_path / "nowhere")
@@ -194,3 +194,18 @@ def test_the_3dgs_branch_is_left_out_and_its_tensors_skipped(da3, tmp_path):
     save_file({**tensors, "model.extra.w": torch.zeros(2)}, str(tmp_path / "extra.safetensors"))
     with pytest.raises(InputFileError, match=r"1 unexpected \(e\.g\. model\.extra\.w\)"):
         module.load_weights(fresh, tmp_path / "extra.safetensors")
+
+
+def test_large_giant_and_nested_resolve_to_the_retrained_1_1_checkpoints():
+    # DA3 README (Model Cards): the -1.1 models were retrained after a training bug fix; the
+    # original DA3-LARGE, DA3-GIANT and DA3NESTED-GIANT-LARGE are deprecated
+    from tadreamer.backends.recon.da3 import DA3_MODELS, DEPRECATED_REPOS
+
+    assert DA3_MODELS["da3-large"] == "depth-anything/DA3-LARGE-1.1"
+    assert DA3_MODELS["da3-giant"] == "depth-anything/DA3-GIANT-1.1"
+    assert DA3_MODELS["da3nested-giant-large"] == "depth-anything/DA3NESTED-GIANT-LARGE-1.1"
+    assert set(DEPRECATED_REPOS) == {"da3-large", "da3-giant", "da3nested-giant-large"}
+    assert not any(repo.endswith("-1.1") for repo in DEPRECATED_REPOS.values())
+    # the small, base, metric and mono models have no 1.1 release
+    assert DA3_MODELS["da3-small"] == "depth-anything/DA3-SMALL"
+    assert DA3_MODELS["da3metric-large"] == "depth-anything/DA3METRIC-LARGE"

@@ -44,6 +44,7 @@ from tadreamer.types import Reconstruction
 
 __all__ = [
     "DA3_MODELS",
+    "DEPRECATED_REPOS",
     "DA3Options",
     "DA3Reconstructor",
     "build_network",
@@ -55,14 +56,22 @@ __all__ = [
     "select_device",
 ]
 
-#: Model names (the wheel's config names) → their Hugging Face repositories.
+#: Model names (the wheel's config names) → their Hugging Face repositories. Large, giant and
+#: nested map to the ``-1.1`` releases: the DA3 README says they were retrained after a training
+#: bug fix and calls the originals (:data:`DEPRECATED_REPOS`) deprecated.
 DA3_MODELS: dict[str, str] = {
     "da3-small": "depth-anything/DA3-SMALL",
     "da3-base": "depth-anything/DA3-BASE",
-    "da3-large": "depth-anything/DA3-LARGE",
-    "da3-giant": "depth-anything/DA3-GIANT",
+    "da3-large": "depth-anything/DA3-LARGE-1.1",
+    "da3-giant": "depth-anything/DA3-GIANT-1.1",
     "da3metric-large": "depth-anything/DA3METRIC-LARGE",
     "da3mono-large": "depth-anything/DA3MONO-LARGE",
+    "da3nested-giant-large": "depth-anything/DA3NESTED-GIANT-LARGE-1.1",
+}
+#: The checkpoints the ``-1.1`` releases replace (same networks; still loadable with --weights).
+DEPRECATED_REPOS: dict[str, str] = {
+    "da3-large": "depth-anything/DA3-LARGE",
+    "da3-giant": "depth-anything/DA3-GIANT",
     "da3nested-giant-large": "depth-anything/DA3NESTED-GIANT-LARGE",
 }
 _ALIASES = {
@@ -192,6 +201,12 @@ def resolve_weights(model: str, weights: str | Path | None, *, cache_dir: str | 
                 f"no weights for {name}: download {repo} ({CONFIG_FILE} + {WEIGHTS_FILE}) on a machine with "
                 f"internet (`huggingface-cli download {repo}`, then copy the Hugging Face cache here) or put "
                 "the two files in a folder and pass it with --weights DIR"
+                + (
+                    f" (the older {DEPRECATED_REPOS[name]}, which the DA3 README deprecates, loads the same "
+                    "way with --weights DIR)"
+                    if name in DEPRECATED_REPOS
+                    else ""
+                )
             )
         file = Path(found)
     else:
