@@ -141,3 +141,26 @@ def test_sample_interval_must_be_positive(tmp_path):
     path = write_video(tmp_path / "x.mp4", _ramp(4), fps=4)
     with pytest.raises(ValidationError, match="interval"):
         sample_frames(path, interval_s=0)
+
+
+
+def test_the_same_frames_always_encode_to_the_same_bytes(tmp_path):
+    # the pipeline decides what to re-run by the files' hashes; libx264's defaults (macroblock
+    # tree, threads) gave a different file on most runs, more often under load
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tadreamer.sim.camera import CameraConfig
+    from tadreamer.sim.imagination import ImaginationConfig
+    from tadreamer.sim.sidecar import CandidateSpec, simulate_from_spec
+
+    clip = ImaginationConfig(camera=CameraConfig(48, 36, 80.0), fps=4.0)
+    frames = simulate_from_spec(CandidateSpec("notice", seed=11, config=clip), render_video=True).frames
+
+    def encode(k: int) -> bytes:
+        return write_video(tmp_path / f"v{k}.mp4", frames, fps=4.0).read_bytes()
+
+    first = encode(0)
+    with ThreadPoolExecutor(2) as pool:
+        others = list(pool.map(encode, range(1, 7)))
+    assert all(o == first for o in others)
+    assert probe_video(tmp_path / "v1.mp4").frame_count == len(frames)

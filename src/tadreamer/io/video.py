@@ -154,7 +154,8 @@ def sample_frames(path: str | Path, interval_s: float = 0.5) -> SampledFrames:
 
 
 def write_video(path: str | Path, frames: Any, fps: float = 16.0) -> Path:
-    """Write (T, H, W, 3) uint8 RGB frames as H.264 MP4 (yuv420p), atomically.
+    """Write (T, H, W, 3) uint8 RGB frames as H.264 MP4 (yuv420p), atomically; the same frames
+    give the same bytes on every run and any load (see the encoder options below).
 
     yuv420p needs even sizes, so an odd width/height is padded by repeating the last column/row.
     """
@@ -177,9 +178,15 @@ def write_video(path: str | Path, frames: Any, fps: float = 16.0) -> Path:
         stream = container.add_stream("libx264", rate=rate)
         stream.width, stream.height = int(video.shape[2]), int(video.shape[1])
         stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": "18", "preset": "medium"}
-        for image in video:
-            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
+        # Same frames, same bytes (the pipeline hashes these files): libx264's macroblock-tree
+        # rate control gave different bytes from run to run, more often under load, even on one
+        # thread; without it (and on one thread) the output is reproducible. CRF 18 as before.
+        stream.options = {"crf": "18", "preset": "medium", "threads": "1", "x264-params": "mbtree=0"}
+        time_base = Fraction(1) / rate
+        for i, image in enumerate(video):
+            rgb = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
+            frame = rgb.reformat(format="yuv420p")
+            frame.pts, frame.time_base = i, time_base
             container.mux(stream.encode(frame))
         container.mux(stream.encode(None))
     return p
