@@ -138,7 +138,11 @@ def test_a_checkpoint_saved_like_the_release_loads_back(da3, frames, prediction,
 
 def test_wrong_or_missing_weights_say_what_to_do(da3, tmp_path):
     module, net, _ = da3
-    with pytest.raises(ConfigError, match=r"no weights for da3-large: download depth-anything/DA3-LARGE-1\.1 .*the older depth-anything/DA3-LARGE,"):
+    missing = (
+        r"no weights for da3-large: download depth-anything/DA3-LARGE-1\.1 "
+        r".*the older depth-anything/DA3-LARGE,"
+    )
+    with pytest.raises(ConfigError, match=missing):
         module.resolve_weights("da3-large", None, cache_dir=tmp_path / "empty-hub")
     with pytest.raises(InputFileError, match="weights not found"):
         module.resolve_weights("da3-small", tmp_path / "nowhere")
