@@ -92,3 +92,13 @@ def test_loading_without_the_packages_says_what_to_install():
         pytest.skip("π³ and MoGe-2 are installed here")
     with pytest.raises(MissingDependencyError, match=r"π³ is not on PyPI|dlr-moge"):
         NavDreamerReconstructor.load(device="cpu")
+
+
+def test_the_pi3_hint_names_its_code_repository_not_its_weights():
+    # the authors' README: `git clone https://github.com/yyfz/Pi3.git`; yyfz233/Pi3 is the
+    # Hugging Face id of the weights (`Pi3.from_pretrained("yyfz233/Pi3")`)
+    from tadreamer.backends.recon import navdreamer
+
+    assert "https://github.com/yyfz/Pi3" in navdreamer.PI3_HINT
+    assert "yyfz233" not in navdreamer.PI3_HINT
+    assert navdreamer.PI3_REPO == "yyfz233/Pi3"

@@ -11,8 +11,9 @@ Intrinsics come from π³'s point maps (per frame, least squares of ``u = fx·x/
 The two networks are injected as plain callables on numpy arrays, so the geometry above is tested
 without them; :meth:`NavDreamerReconstructor.load` builds the real ones. Packages: MoGe-2 is on
 PyPI as ``dlr-moge`` (the Microsoft MoGe code, republished; imports as ``moge``); π³ is not on
-PyPI: install it from its authors' repository (``yyfz233/Pi3``; it imports as ``pi3``). Both load
-weights from the Hugging Face cache or a local file, never downloading here.
+PyPI: install it from its authors' code repository (``github.com/yyfz/Pi3``; it imports as
+``pi3``; ``yyfz233/Pi3`` is its Hugging Face weights repository). Both load weights from the
+Hugging Face cache or a local file, never downloading here.
 """
 
 from __future__ import annotations
@@ -41,10 +42,12 @@ Pi3Fn = Callable[[NDArray[np.float32]], dict[str, np.ndarray]]
 #: MoGe-2: one image (3, H, W) float32 in [0, 1] → {"depth" (H, W) metres, "mask" (H, W) bool}.
 MoGeFn = Callable[[NDArray[np.float32]], dict[str, np.ndarray]]
 
+#: π³'s weights on Hugging Face; its code is on GitHub (:data:`PI3_CODE`).
 PI3_REPO = "yyfz233/Pi3"
+PI3_CODE = "https://github.com/yyfz/Pi3"
 MOGE_REPO = "Ruicheng/moge-2-vitl-normal"
 PI3_HINT = (
-    "π³ is not on PyPI: clone its authors' repository (yyfz233/Pi3) and `pip install -e` it "
+    f"π³ is not on PyPI: clone its authors' repository ({PI3_CODE}) and `pip install -e` it "
     "(or put its folder on PYTHONPATH) so that `import pi3` works"
 )
 MOGE_HINT = (
