@@ -340,3 +340,29 @@ def test_a_poll_reply_that_is_not_json_is_a_clear_error(mp4_bytes, frame, tmp_pa
 
     with pytest.raises(BackendError, match=r"polling task task-1: the reply is not a JSON object: '<html>"):
         run(make(Garbled(mp4_bytes), image_transport="data-uri"), frame, tmp_path)
+
+
+def test_singapore_uploads_the_first_frame_to_its_own_temporary_storage(mp4_bytes, frame, tmp_path):
+    # Model Studio, "Upload local files to get temporary URLs" (current edition): available in
+    # Singapore (dashscope-intl.aliyuncs.com) and China (Beijing), each with its own API keys
+    intl = "https://dashscope-intl.aliyuncs.com/api/v1"
+    server = FakeDashScope(mp4_bytes, statuses=["SUCCEEDED"])
+    seen: list[str] = []
+
+    def singapore(request: httpx.Request) -> httpx.Response:
+        seen.append(str(request.url))
+        url = str(request.url).replace(intl, BASE)
+        return server(httpx.Request(request.method, url, headers=request.headers, content=request.read()))
+
+    gen = DashScopeWan(
+        base_url=intl,
+        env={"DASHSCOPE_API_KEY": FAKE_KEY},
+        transport=httpx.MockTransport(singapore),
+        sleep=Sleeps(),
+        rand=lambda: 0.0,
+    )
+    result = run(gen, frame, tmp_path)
+    assert result.ok and gen.image_transport == "upload"
+    assert any(u.startswith(intl + "/uploads?") and "action=getPolicy" in u for u in seen)
+    submit = next(r for r in server.requests if "video-synthesis" in str(r.url))
+    assert json.loads(submit.content)["input"]["media"][0]["url"].startswith("oss://")

@@ -62,7 +62,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: China (Beijing) region. Singapore: https://dashscope-intl.aliyuncs.com/api/v1 (no temporary upload there).
+#: China (Beijing) region. Singapore: https://dashscope-intl.aliyuncs.com/api/v1 (its own keys; the
+#: temporary upload of a local first frame exists in both regions).
 DEFAULT_BASE_URL = "https://dashscope.aliyuncs.com/api/v1"
 DEFAULT_MODEL = "wan2.7-i2v"
 SERVICE = "DashScope"
