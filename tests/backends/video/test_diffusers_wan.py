@@ -13,7 +13,7 @@ from PIL import Image
 
 from tadreamer._deps import is_available
 from tadreamer.backends import backend_class
-from tadreamer.backends.video.diffusers_wan import DiffusersWan, frame_count, frame_size
+from tadreamer.backends.video.diffusers_wan import DiffusersWan, component_dtypes, frame_count, frame_size
 from tadreamer.errors import ConfigError, InputFileError, MissingDependencyError, ValidationError
 from tadreamer.imagine.protocols import VideoGenerator, VideoRequest
 from tadreamer.io.video import probe_video, read_video
@@ -216,3 +216,29 @@ def test_a_tiny_random_pipeline_loads_from_disk_and_generates(tmp_path):
     assert a.ok and info.frame_count == 9 and (info.height, info.width) == (32, 32)
     assert np.array_equal(read_video(a.path)[0], read_video(b.path)[0])  # the seed decides the video
     assert not np.array_equal(read_video(a.path)[0], read_video(c.path)[0])
+
+
+def test_the_vae_and_image_encoder_stay_float32_as_in_diffusers_wan_example(tmp_path):
+    # diffusers' Wan I2V example: CLIPVisionModel and AutoencoderKLWan in torch.float32, the
+    # pipeline (transformer, text encoder) in torch.bfloat16
+    for name in ("transformer", "text_encoder", "image_encoder", "vae", "tokenizer", "scheduler"):
+        (tmp_path / name).mkdir()
+    assert component_dtypes(tmp_path, "bfloat16") == {
+        "transformer": "bfloat16",
+        "text_encoder": "bfloat16",
+        "image_encoder": "float32",
+        "vae": "float32",
+    }
+    (tmp_path / "image_encoder").rmdir()  # Wan 2.2: no image encoder
+    assert "image_encoder" not in component_dtypes(tmp_path, "bfloat16")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not LOCAL_VIDEO, reason="the [local-video] extra is not installed")
+def test_a_bfloat16_pipeline_keeps_its_vae_and_image_encoder_in_float32(tmp_path):
+    import torch
+
+    folder = _tiny_pipeline(tmp_path / "tiny-wan")
+    pipe = DiffusersWan(folder, device="cpu", dtype="bfloat16")._loaded()
+    assert pipe.vae.dtype == torch.float32 and pipe.image_encoder.dtype == torch.float32
+    assert pipe.transformer.dtype == torch.bfloat16 and pipe.text_encoder.dtype == torch.bfloat16

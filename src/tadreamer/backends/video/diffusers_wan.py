@@ -15,6 +15,10 @@ components to the GPU only while they run (``enable_model_cpu_offload``), ``"seq
 layers one by one (``enable_sequential_cpu_offload``: slowest, least memory), ``"none"`` keeps the
 pipeline on ``device``.
 
+Precision: as in diffusers' Wan image-to-video example, the VAE and the CLIP image encoder stay in
+float32 and the rest (transformer, text encoder) runs in ``dtype`` (bfloat16 on CUDA by default):
+the VAE decodes in full precision (:func:`component_dtypes`).
+
 Generation blocks, so it runs in a worker thread, one video at a time (one accelerator); the loop's
 other candidates wait their turn. Nothing here is resumable: ``state`` is not used.
 """
@@ -39,7 +43,7 @@ from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.imagine.protocols import Usage, VideoRequest, VideoResult
 from tadreamer.io.video import write_video
 
-__all__ = ["RESOLUTION_AREAS", "DiffusersWan", "frame_count", "frame_size"]
+__all__ = ["RESOLUTION_AREAS", "DiffusersWan", "component_dtypes", "frame_count", "frame_size"]
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +66,20 @@ def frame_count(duration_s: float, fps: float, temporal: int = 4) -> int:
     """Frames for ``duration_s`` at ``fps``: the nearest ``temporal·k + 1`` to ``duration·fps + 1``."""
     k = max(1, round(duration_s * fps / temporal))
     return temporal * k + 1
+
+
+#: The pipeline's networks (Wan 2.2 A14B has a second transformer and no image encoder).
+NETWORKS = ("transformer", "transformer_2", "text_encoder", "image_encoder", "vae")
+#: Networks diffusers' Wan image-to-video example loads in float32 whatever the pipeline's dtype.
+FLOAT32_COMPONENTS = ("vae", "image_encoder")
+
+
+def component_dtypes(model_path: str | Path, dtype: str) -> dict[str, str]:
+    """The torch dtype name of each network the pipeline folder holds: ``vae`` and
+    ``image_encoder`` float32, the others ``dtype``."""
+    folder = Path(model_path)
+    present = [n for n in NETWORKS if (folder / n).is_dir()]
+    return {n: ("float32" if n in FLOAT32_COMPONENTS else dtype) for n in present}
 
 
 class DiffusersWan:
@@ -227,8 +245,24 @@ class DiffusersWan:
         if not isinstance(dtype, torch.dtype):
             raise ConfigError(f"unknown torch dtype {self.dtype!r} (use float32, float16 or bfloat16)")
         log.info("diffusers Wan: loading %s (%s) …", self.model_path, self.dtype)
+        kept = {}  # components kept in float32, loaded first and handed to the pipeline
+        for name, precision in component_dtypes(self.model_path, self.dtype).items():
+            if precision == self.dtype:
+                continue
+            if name == "vae":
+                cls: Any = diffusers.AutoencoderKLWan
+            else:
+                cls = require(
+                    "transformers", extra=EXTRA, purpose="the local Wan video backend"
+                ).CLIPVisionModel
+            kept[name] = cls.from_pretrained(
+                str(self.model_path),
+                subfolder=name,
+                torch_dtype=getattr(torch, precision),
+                local_files_only=True,
+            )
         pipe = diffusers.WanImageToVideoPipeline.from_pretrained(
-            str(self.model_path), torch_dtype=dtype, local_files_only=True
+            str(self.model_path), torch_dtype=dtype, local_files_only=True, **kept
         )
         if self.offload == "model":
             pipe.enable_model_cpu_offload(device=self.device)
