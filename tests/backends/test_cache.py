@@ -10,6 +10,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from PIL import Image
 from pydantic import BaseModel
 
 from tadreamer.backends.cache import CachedVideoGenerator, CachedVLM, ModelCache, default_cache_dir
@@ -225,7 +226,7 @@ def test_a_cached_dashscope_generation_makes_no_request_and_stores_no_key(tmp_pa
         return httpx.Response(200, content=video)
 
     frame = tmp_path / "first.jpg"
-    frame.write_bytes(b"jpeg")
+    Image.fromarray(np.full((400, 480, 3), 100, dtype=np.uint8)).save(frame)  # within the limits
 
     async def no_sleep(_: float) -> None:
         return None

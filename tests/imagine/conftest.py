@@ -123,5 +123,6 @@ def fakes() -> SimpleNamespace:
 def first_frame(tmp_path: Path) -> Path:
     path = tmp_path / "obs" / "000000.png"
     path.parent.mkdir(parents=True)
-    Image.fromarray(np.full((24, 32, 3), 120, dtype=np.uint8)).save(path)
+    # within DashScope's documented first-frame limits (legacy models: 360-2000 px)
+    Image.fromarray(np.full((400, 480, 3), 120, dtype=np.uint8)).save(path)
     return path

@@ -10,11 +10,12 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from PIL import Image
 
 from tadreamer.backends.errors import BackendError
 from tadreamer.backends.http import RetryPolicy
 from tadreamer.backends.video.dashscope import DashScopeWan, PollPolicy, protocol_for
-from tadreamer.errors import ConfigError, ValidationError
+from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.imagine.protocols import VideoRequest
 from tadreamer.io.video import probe_video, write_video
 
@@ -32,8 +33,9 @@ def mp4_bytes(tmp_path_factory) -> bytes:
 
 @pytest.fixture
 def frame(tmp_path) -> Path:
+    """A first frame within both protocols' documented limits (480×400 RGB PNG)."""
     path = tmp_path / "first.png"
-    path.write_bytes(b"\x89PNG\r\n\x1a\n fake image bytes")
+    Image.fromarray(np.full((400, 480, 3), 90, dtype=np.uint8)).save(path)
     return path
 
 
@@ -366,3 +368,54 @@ def test_singapore_uploads_the_first_frame_to_its_own_temporary_storage(mp4_byte
     assert any(u.startswith(intl + "/uploads?") and "action=getPolicy" in u for u in seen)
     submit = next(r for r in server.requests if "video-synthesis" in str(r.url))
     assert json.loads(submit.content)["input"]["media"][0]["url"].startswith("oss://")
+
+
+@pytest.mark.parametrize(
+    ("model", "size", "mode", "message"),
+    [
+        (
+            "wan2.7-i2v",
+            (200, 300),
+            "RGB",
+            r"is 200×300 px; wan2\.7-i2v takes 240-8000 px for width and height",
+        ),
+        (
+            "wan2.6-i2v",
+            (300, 400),
+            "RGB",
+            r"is 300×400 px; wan2\.6-i2v takes 360-2000 px for width and height",
+        ),
+        ("wan2.6-i2v", (2400, 1200), "RGB", r"is 2400×1200 px; wan2\.6-i2v takes 360-2000 px"),
+        ("wan2.7-i2v", (2700, 300), "RGB", r"has aspect ratio 9\.0:1; wan2\.7-i2v takes 1:8 to 8:1"),
+        (
+            "wan2.7-i2v",
+            (400, 300),
+            "RGBA",
+            r"is a PNG with a transparency channel, which wan2\.7-i2v does not take",
+        ),
+        ("wan2.6-i2v", (480, 400), "LA", r"is a PNG with a transparency channel"),
+    ],
+)
+def test_a_first_frame_outside_the_documented_limits_is_refused_before_any_request(
+    mp4_bytes, tmp_path, model, size, mode, message
+):
+    # legacy (wan2.2-2.6, img_url): 360-2000 px, <= 10 MB; wan2.7 (media): 240-8000 px, 1:8-8:1,
+    # <= 20 MB; neither takes a transparent PNG
+    path = tmp_path / "first.png"
+    channels = {"RGB": 3, "RGBA": 4, "LA": 2}[mode]
+    Image.fromarray(np.zeros((size[1], size[0], channels), dtype=np.uint8).squeeze(), mode=mode).save(path)
+    server = FakeDashScope(mp4_bytes)
+    with pytest.raises(InputFileError, match=message) as caught:
+        run(make(server, model=model), path, tmp_path)
+    assert str(path) in str(caught.value) and "\n" not in str(caught.value)
+    assert server.requests == []  # nothing uploaded, nothing submitted, nothing paid
+
+
+def test_a_first_frame_over_the_size_limit_is_refused(mp4_bytes, tmp_path):
+    path = tmp_path / "first.png"
+    noise = np.random.default_rng(0).integers(0, 256, (1900, 1900, 3), dtype=np.uint8)
+    Image.fromarray(noise).save(path, compress_level=0)  # about 10.8 MB
+    server = FakeDashScope(mp4_bytes)
+    with pytest.raises(InputFileError, match=r"is 10\.8 MB; wan2\.6-i2v takes first frames of at most 10 MB"):
+        run(make(server, model="wan2.6-i2v"), path, tmp_path)
+    assert server.requests == []

@@ -47,6 +47,7 @@ import httpx
 
 from tadreamer.backends.errors import BackendError, scrub
 from tadreamer.backends.http import Clock, RetryPolicy, Sleep, request_with_retry, service_error
+from tadreamer.backends.video.image_limits import check_first_frame
 from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.imagine.protocols import Usage, VideoRequest, VideoResult
 from tadreamer.io.atomic import atomic_path, read_json, write_json_atomic
@@ -271,6 +272,7 @@ class DashScopeWan:
             raise InputFileError(request.first_frame, f"the first frame must be one of {', '.join(_MIME)}")
         if not Path(request.first_frame).is_file():
             raise InputFileError(request.first_frame, "file not found")
+        check_first_frame(request.first_frame, self.protocol, self.model)
 
     # ----------------------------------------------------------------------- the steps
 
