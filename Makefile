@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.tadreamer-installed
 
-.PHONY: test test-fast demo lint bench install install-da3 clean
+.PHONY: test test-fast demo lint bench install install-da3 clean check-determinism
 
 # The Depth Anything 3 wheel, installed without its declared dependencies (see pyproject's [da3]).
 DA3_WHEEL := depth-anything-3==0.1.1
@@ -38,6 +38,11 @@ demo: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
+
+# Results must not depend on the CPU or the load: the determinism-sensitive tests and a fixed
+# workload rerun under numpy's dispatch switches, older OpenBLAS kernels and CPU load (a few minutes).
+check-determinism: $(STAMP)
+	$(PY) tools/check_determinism.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build dist src/*.egg-info
