@@ -252,3 +252,24 @@ def test_progress_lines_per_candidate_only_on_a_terminal(monkeypatch, terminal):
         assert "round 1 candidate 2: scene cut" in text and "selected: the only valid one" in text
     else:
         assert text == ""
+
+
+@pytest.mark.slow
+def test_resume_continues_an_interrupted_run_and_keeps_what_finished(tmp_path, first_frame, small_config):
+    args = ("--video-backend", "sim", "--scenario", "kfc", "--candidates", "2", "--seed", "0")
+    fresh = _imagine(*args, "--resume", first_frame=first_frame, out=tmp_path / "run", config=small_config)
+    assert fresh.exit_code == 0, fresh.output  # --resume on an OUT that does not exist: afresh
+    out = tmp_path / "run"
+    selection = json.loads((out / "selection.json").read_text())
+    for name in ("imagine.json", "selection.json", "modes.json", "round-2/candidate-2.json"):
+        (out / name).unlink()  # killed before round 2's second verdict was written
+    resumed = _imagine(*args, "--resume", first_frame=first_frame, out=out, config=small_config)
+    assert resumed.exit_code == 0, resumed.output
+    assert "4 videos (20 s generated)" in fresh.output
+    assert "(5 s generated)" in resumed.output  # one candidate generated again, three kept
+    assert json.loads((out / "selection.json").read_text()) == selection
+    both = _imagine(*args, "--resume", "--force", first_frame=first_frame, out=out, config=small_config)
+    assert (
+        both.exit_code == 1
+        and "--force replaces OUT's imagine files and --resume continues them" in both.output
+    )

@@ -177,8 +177,18 @@ def imagine_command(
             "--force", help="Write into a non-empty OUT: an earlier run's imagine files there are replaced."
         ),
     ] = False,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Continue an interrupted run in OUT: finished candidates are kept, submitted tasks "
+            "polled (never resubmitted), cut-off downloads fetched again; an OUT that does not exist "
+            "starts afresh.",
+        ),
+    ] = False,
     quiet: QuietOption = False,
 ) -> None:
+    from tadreamer.errors import ConfigError
     from tadreamer.imagine import artifacts
     from tadreamer.imagine.config import read_config_file
     from tadreamer.imagine.loop import imagine
@@ -200,9 +210,11 @@ def imagine_command(
         scenario=scenario,
     )
     observation = _observation_frames(frames) if frames is not None else ()
-    # 2. The output folder: never over an input, not over files without --force.
+    # 2. The output folder: never over an input, not over files without --force (or --resume).
+    if force and resume:
+        raise ConfigError("--force replaces OUT's imagine files and --resume continues them; pass one")
     preflight(folders={"--out": out}, inputs={"--image": image, "--frames": frames, "--config": config},
-              force=force)  # fmt: skip
+              force=force or resume)  # fmt: skip
     if force:
         artifacts.clear_outputs(out)
     # 3. Backends, then the loop.
@@ -225,6 +237,7 @@ def imagine_command(
             config=loop_config,
             prompts=settings.prompts,
             on_event=progress.event,
+            resume=resume,
         )
     _print(result, simulated="sim" in (vlm.name, video.name))
 

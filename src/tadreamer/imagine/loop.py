@@ -50,6 +50,7 @@ from tadreamer.imagine.records import (
     SelectedVideo,
     Spend,
 )
+from tadreamer.imagine.resume import kept_candidate
 from tadreamer.imagine.schemas import (
     Correction,
     Modes,
@@ -89,6 +90,7 @@ def imagine(
     prompts: PromptSet | None = None,
     on_event: EventSink | None = None,
     budget: VideoBudget | None = None,
+    resume: bool = False,
 ) -> ImagineResult:
     """Blocking form of :func:`run_imagine` (runs its own event loop)."""
     return asyncio.run(
@@ -103,6 +105,7 @@ def imagine(
             prompts=prompts,
             on_event=on_event,
             budget=budget,
+            resume=resume,
         )
     )
 
@@ -119,6 +122,7 @@ async def run_imagine(
     prompts: PromptSet | None = None,
     on_event: EventSink | None = None,
     budget: VideoBudget | None = None,
+    resume: bool = False,
 ) -> ImagineResult:
     """Imagine a navigation video for ``instruction`` from the observation's first frame.
 
@@ -128,6 +132,8 @@ async def run_imagine(
     Returns the selected video and its mode timeline; raises :class:`~tadreamer.imagine.errors.ImagineError`
     when no video could be selected (everything written stays in ``out``). ``budget`` is a budget
     shared with other runs (a batch's): each round runs only the candidates it grants.
+    ``resume``: continue an interrupted run in ``out`` (:mod:`tadreamer.imagine.resume`): its
+    finished candidates are kept, the others generated through the backend's own resumable state.
     """
     run = _Run(
         out=Path(out),
@@ -140,6 +146,7 @@ async def run_imagine(
         prompts=prompts or PromptSet.default(),
         on_event=on_event,
         shared_budget=budget,
+        resume=resume,
     )
     run.out.mkdir(parents=True, exist_ok=True)
     status, error = "failed", None
@@ -188,6 +195,7 @@ class _Run:
     prompts: PromptSet
     on_event: EventSink | None
     shared_budget: VideoBudget | None = None
+    resume: bool = False
     navigation: NavigationPrompt | None = None
     fix: str = ""
     rounds: list[RoundRecord] = field(default_factory=list)
@@ -254,7 +262,16 @@ class _Run:
         return round_
 
     async def candidate(self, r: int, j: int, seed: int, prompt: VideoPrompt) -> CandidateRecord:
-        """Generate one candidate, check its file, judge it; write its record."""
+        """Generate one candidate, check its file, judge it; write its record (on resume, a
+        finished one is kept as it is)."""
+        if self.resume:
+            kept = kept_candidate(
+                self.out, r, j, seed=seed, prompt=prompt.text, backend=self.video.name, model=self.video.model
+            )
+            if kept is not None:
+                state = "valid" if kept.valid else "; ".join(kept.violations)
+                self.emit("judged", r, j, f"kept from the interrupted run: {state}")
+                return kept
         path = artifacts.candidate_video(self.out, r, j)
         path.parent.mkdir(parents=True, exist_ok=True)
         request = VideoRequest(
