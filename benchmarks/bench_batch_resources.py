@@ -81,12 +81,13 @@ def main() -> int:
             break
         time.sleep(0.2)
     err = child.stderr.read() if child.stderr else ""
-    if child.returncode != 0:
-        print(
-            f"ERROR: the batch exited with {child.returncode}: {err.strip().splitlines()[-1:]}",
-            file=sys.stderr,
-        )
+    failed_runs = "did not finish ok" in err  # runs the pipeline refused (grounding): still measured
+    if child.returncode != 0 and not (child.returncode == 1 and failed_runs):
+        last = err.strip().splitlines()[-1:]
+        print(f"ERROR: the batch exited with {child.returncode}: {last}", file=sys.stderr)
         return 1
+    if failed_runs:
+        print(err.strip().splitlines()[-1])
     tenth = max(1, args.runs // 10)
     rows = []
     for k in range(0, args.runs, tenth):
