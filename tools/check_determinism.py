@@ -40,8 +40,10 @@ REL_TOL = 1e-6
 
 
 def _dispatch_targets() -> list[str]:
-    from numpy._core._multiarray_umath import __cpu_dispatch__
-
+    try:  # numpy >= 2
+        from numpy._core._multiarray_umath import __cpu_dispatch__
+    except ImportError:  # numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_dispatch__
     return list(__cpu_dispatch__)
 
 
