@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 DEMO_STAMP := $(VENV)/.tadreamer-demo
 STAMP := $(VENV)/.tadreamer-test
 
-.PHONY: test test-fast demo lint bench install install-demo install-da3 clean
+.PHONY: test test-fast demo lint bench install install-demo install-da3 clean check-determinism
 
 # The Depth Anything 3 wheel, installed without its declared dependencies (see pyproject's [da3]).
 DA3_WHEEL := depth-anything-3==0.1.1
@@ -52,6 +52,11 @@ demo: $(DEMO_STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m mypy
+
+# Results must not depend on the CPU or the load: the determinism-sensitive tests and a fixed
+# workload rerun under numpy's dispatch switches, older OpenBLAS kernels and CPU load (a few minutes).
+check-determinism: $(STAMP)
+	$(PY) tools/check_determinism.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build dist src/*.egg-info
