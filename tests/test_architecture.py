@@ -16,7 +16,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "tadreamer"
 
 #: Modules every layer may import.
 CORE = {"tadreamer", "tadreamer._deps", "tadreamer.errors", "tadreamer.frames", "tadreamer.types",
-        "tadreamer.rays", "tadreamer.scaled_transform", "tadreamer.calibration_record"}  # fmt: skip
+        "tadreamer.rays", "tadreamer.scaled_transform", "tadreamer.calibration_record",
+        "tadreamer.robot_state"}  # fmt: skip
 #: Stage packages: what the pipeline chains. None of them may see the simulator or the experiments.
 STAGES = ("calibration", "planning", "imagine", "reconstruct", "report")
 FORBIDDEN_FOR_STAGES = ("sim", "experiments", "cli", "pipeline", "backends")

@@ -1,0 +1,443 @@
+"""The closed loop: execute part of the plan, observe, grow the map, re-calibrate, replan.
+
+Steps of :func:`run_mission`:
+
+0. Observe at the start; imagine the route from that frame and the instruction (the
+   :class:`~tadreamer.mission.world.Imaginer`); fuse the imagined cloud and take its waypoints
+   (``start``); put the first ToF frame in the measured map.
+1. Per iteration: re-calibrate the imagined cloud against the map (cold the first time, then warm
+   from the last result), move the route's waypoints into ``world`` with it, keep those still
+   ahead of the robot, plan from the commanded state on the map (the calibrated imagination fills
+   in where nothing was measured) and join the plan to the executing trajectory
+   (:func:`~tadreamer.mission.replan.splice`).
+2. Execute to the next decision point (a horizon in distance or time, off any mode change),
+   observing every ``check_s``: each new frame grows the map, and a return inside the robot's body
+   on the plan ahead ends the step at once.
+3. :func:`decide` says what next: the goal reached in the expected mode, a stop condition
+   (collision, iterations, robot time, wall time, no plan) or another iteration.
+
+The open loop is step 0, one plan on the first frame and its execution to the end: the paper's
+one-shot pipeline, for comparison. Each iteration is a frozen :class:`Iteration` record; files are
+written by :mod:`tadreamer.mission.files` when ``out`` is given.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tadreamer.calibration import Calibration, CalibrationOptions
+from tadreamer.errors import TadreamerError, ValidationError
+from tadreamer.frames import FloatArray, Frame, invert_transform, transform_points
+from tadreamer.mission.config import MissionConfig
+from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
+from tadreamer.mission.recalibrate import Recalibration, recalibrate
+from tadreamer.mission.replan import (
+    contradictions,
+    decision_time,
+    remaining_waypoints,
+    splice,
+    state_at,
+    tail,
+)
+from tadreamer.mission.world import Imagination, Imaginer, World
+from tadreamer.planning import RobotConfig, build_map, plan
+from tadreamer.planning.planner import PlanResult
+from tadreamer.reconstruct import fuse_reconstruction, reconstruction_waypoints
+from tadreamer.robot_state import Execution, Sensing
+from tadreamer.types import Mode, PointCloud, Trajectory, Waypoints
+
+__all__ = ["Decision", "Iteration", "MissionResult", "decide", "run_mission"]
+
+#: A return this much above the ground a rolling robot stands on counts as an obstacle.
+STEP_M = 0.1
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the loop does next and why: ``action`` is "reached", "stop" or "continue"."""
+
+    action: str
+    reason: str
+
+
+def decide(
+    *,
+    finished: bool,
+    goal_offset: FloatArray,
+    mode_ok: bool,
+    tolerance: float,
+    collision: bool,
+    iterations: int,
+    robot_s: float,
+    wall_s: float,
+    config: MissionConfig,
+    no_plan: str | None = None,
+) -> Decision:
+    """The loop's next step from its state (a pure function, so every branch is testable):
+    a collision stops; the end of the command within ``tolerance`` of the goal (horizontally and
+    vertically) in the expected mode is the goal reached; no plan, or the iteration, robot-time or
+    wall-time limit stops; else another iteration."""
+    if collision:
+        return Decision("stop", "collision")
+    off_xy, off_z = float(np.hypot(goal_offset[0], goal_offset[1])), abs(float(goal_offset[2]))
+    if finished and off_xy <= tolerance and off_z <= tolerance:
+        if mode_ok:
+            return Decision("reached", f"at the goal ({off_xy:.2f} m, Δz {off_z:.2f} m)")
+        if config.loop == "open":
+            return Decision("stop", "the plan ended at the goal in the wrong mode")
+    if no_plan is not None:
+        return Decision("stop", f"no plan: {no_plan}")
+    if config.loop == "open" and finished:
+        return Decision("stop", f"the plan ended {off_xy:.2f} m (Δz {off_z:.2f} m) from the goal")
+    if iterations >= config.max_iterations:
+        return Decision("stop", f"max_iterations ({config.max_iterations}) reached")
+    if robot_s >= config.max_robot_s:
+        return Decision("stop", f"max_robot_s ({config.max_robot_s:g} s) reached")
+    if wall_s >= config.max_wall_s:
+        return Decision("stop", f"max_wall_s ({config.max_wall_s:g} s) reached")
+    return Decision("continue", "goal not reached yet" if not finished else "the goal moved; replan")
+
+
+@dataclass(frozen=True, eq=False)
+class Iteration:
+    """One iteration: the robot clock ``t`` and commanded position where it began, the map update
+    (``map_update``, map size), the re-calibration, the remaining route (``world``), the plan
+    (None when planning failed, with ``plan_error``), the command executed from here (``command``,
+    time from 0), how the replan joined (``blend_s``), how far it was executed (``until``) and why
+    it stopped there (``stopped_by``), and wall seconds per step (``seconds``)."""
+
+    index: int
+    t: float
+    position: FloatArray
+    mode: Mode
+    map_update: MapUpdate
+    recalibration: Recalibration | None
+    route: Waypoints | None
+    plan: PlanResult | None
+    plan_error: str | None
+    command: Trajectory | None
+    blend_s: float
+    until: float
+    stopped_by: str
+    seconds: dict[str, float]
+    warnings: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "t": self.t,
+            "position": [float(v) for v in self.position],
+            "mode": self.mode.value,
+            "map": self.map_update.to_dict(),
+            "recalibration": None
+            if self.recalibration is None
+            else {"how": self.recalibration.how, "seconds": self.recalibration.seconds},
+            "plan_error": self.plan_error,
+            "blend_s": self.blend_s,
+            "until": self.until,
+            "stopped_by": self.stopped_by,
+            "seconds": dict(self.seconds),
+            "warnings": list(self.warnings),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class MissionResult:
+    """A whole mission: its iterations, the executed states (estimates, ``world``), the final
+    decision, the counts the benchmark reports and the map it ended with."""
+
+    config: MissionConfig
+    iterations: tuple[Iteration, ...]
+    executed: tuple[Execution, ...]
+    decision: Decision
+    goal: FloatArray
+    goal_mode: Mode
+    T_world_start: FloatArray
+    imagination: Imagination
+    measured: MeasuredMap
+    seconds: float
+    reimaginations: int = 0
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def reached(self) -> bool:
+        return self.decision.action == "reached"
+
+    @property
+    def recalibrations(self) -> int:
+        return sum(1 for it in self.iterations if it.recalibration is not None)
+
+    def iteration_seconds(self) -> list[float]:
+        """Wall seconds of each iteration's map update + re-calibration + replan."""
+        return [it.seconds.get("iteration_s", 0.0) for it in self.iterations]
+
+    def executed_samples(self) -> tuple[FloatArray, FloatArray, tuple[Mode, ...]]:
+        """All executed states in order: times (N,), positions (N, 3), modes."""
+        ts = [e.t for e in self.executed if len(e.t)]
+        if not ts:
+            return np.zeros(0), np.zeros((0, 3)), ()
+        ps = [e.position for e in self.executed if len(e.t)]
+        ms: list[Mode] = [m for e in self.executed for m in e.modes]
+        t, p = np.concatenate(ts), np.vstack(ps)
+        keep = np.concatenate([[True], np.diff(t) > 1e-9])
+        return t[keep], p[keep], tuple(m for m, k in zip(ms, keep, strict=True) if k)
+
+    def summary(self) -> dict[str, Any]:
+        secs = self.iteration_seconds()
+        t, p, _ = self.executed_samples()
+        return {
+            "loop": self.config.loop,
+            "status": self.decision.action,
+            "reason": self.decision.reason,
+            "reached": self.reached,
+            "iterations": len(self.iterations),
+            "recalibrations": self.recalibrations,
+            "reimaginations": self.reimaginations,
+            "videos": self.imagination.videos,
+            "imagination_source": self.imagination.source,
+            "goal": {
+                "frame": "world",
+                "position": [float(v) for v in self.goal],
+                "mode": self.goal_mode.value,
+            },
+            "final_position": [float(v) for v in p[-1]] if len(p) else None,
+            "robot_s": float(t[-1]) if len(t) else 0.0,
+            "map_points": len(self.measured),
+            "seconds": self.seconds,
+            "iteration_s": secs,
+            "median_iteration_s": float(np.median(secs)) if secs else None,
+            "max_iteration_s": float(max(secs)) if secs else None,
+            "notes": list(self.notes),
+            "config": self.config.to_dict(),
+        }
+
+
+def run_mission(
+    world: World,
+    imaginer: Imaginer,
+    instruction: str,
+    robot: RobotConfig,
+    config: MissionConfig | None = None,
+    *,
+    calibration: CalibrationOptions | None = None,
+    on_iteration: Callable[[Iteration], None] | None = None,
+) -> MissionResult:
+    """Run one mission in ``world`` (see the module docstring); ``on_iteration`` gets each record
+    as it is made (files, progress). Planning failures and stop conditions end it with a reason;
+    bad arguments raise ValidationError."""
+    cfg = config or MissionConfig()
+    started = time.perf_counter()
+    # 0. the first observation, the imagined route, the first map
+    first = world.observe()
+    T_world_start = first.T_world_body
+    T_start_world = invert_transform(T_world_start)
+    imagination = imaginer.imagine(first, instruction)
+    recon = imagination.reconstruction
+    fused = fuse_reconstruction(recon, stride=2)
+    if len(fused) == 0:
+        raise ValidationError("the imagined reconstruction has no valid depth")
+    route_start = reconstruction_waypoints(recon, imagination.timeline)
+    image_hfov = float(recon.intrinsics[0].hfov)
+    measured, update = MeasuredMap.empty(cfg.voxel_m, cfg.max_map_points).add(
+        first.cloud_in_world(), first.origin
+    )
+    iterations: list[Iteration] = []
+    executed: list[Execution] = []
+    previous: Calibration | None = None
+    command: Trajectory | None = None  # what is being executed, time from 0
+    done_on_command = 0.0  # how far along ``command`` the robot has been commanded
+    progress = 0
+    goal, goal_mode = np.zeros(3), route_start[-1].mode
+    decision = Decision("continue", "")
+    collision = False
+    state = first.state
+    map_s = 0.0  # wall time of the map updates since the last iteration
+    while True:
+        t_iter = time.perf_counter()
+        # 1. re-calibrate, move the route, plan from the commanded state
+        if command is None:
+            p_cmd, mode_cmd = state.position, state.mode
+        else:
+            p_cmd, _, _, _, mode_cmd = state_at(command, done_on_command)
+        recal = recalibrate(
+            fused.points,
+            transform_points(T_start_world, measured.points),
+            image_hfov,
+            camera_hfov=imagination.camera_hfov,
+            previous=previous if cfg.recalibrate == "warm" else None,
+            options=calibration,
+        )
+        t_cal = time.perf_counter()
+        notes: list[str] = []
+        if recal.calibration.must_not_use and previous is not None:
+            notes.append("re-calibration voided; the last calibration is kept")
+        else:
+            previous = recal.calibration
+        cal = previous if previous is not None else recal.calibration
+        route_world = cal.apply_waypoints(route_start).transformed(T_world_start, Frame.WORLD)
+        goal, goal_mode = route_world[-1].position, route_world[-1].mode
+        remaining, progress = remaining_waypoints(route_world, p_cmd, mode_cmd, progress)
+        imagined_world = PointCloud(
+            transform_points(T_world_start, cal.apply_points(fused.points)), {}, Frame.WORLD
+        )
+        result, error = _plan(measured, remaining, imagined_world, robot, cfg, mode_cmd)
+        t_plan = time.perf_counter()
+        blend = 0.0
+        no_plan: str | None = None
+        if result is not None:
+            new = result.trajectory
+            if command is None:
+                command = new
+            else:
+                command, blend = splice(command, done_on_command, new, cfg.blend_s)
+            done_on_command = 0.0
+        elif command is not None and _free_ahead(command, done_on_command, measured, robot):
+            notes.append(f"replan failed ({error}); the executing plan is kept")
+        else:
+            no_plan = error or "planning failed"
+        seconds = {"map_update_s": map_s, "calibrate_s": t_cal - t_iter, "plan_s": t_plan - t_cal}
+        # 2. execute to the next decision point, observing on the way
+        until, stopped_by = 0.0, "no plan"
+        if no_plan is None and command is not None:
+            t_exec = time.perf_counter()
+            remaining_cmd = tail(command, done_on_command) if done_on_command > 0 else command
+            if cfg.loop == "open":
+                target = float(remaining_cmd.t[-1])
+            else:
+                target = decision_time(remaining_cmd, cfg.horizon_m, cfg.horizon_s, cfg.blend_s)
+            until, stopped_by, measured, update, state, collision, map_s = _execute(
+                world, remaining_cmd, target, cfg, measured, robot, executed
+            )
+            done_on_command += until
+            seconds["execute_s"] = time.perf_counter() - t_exec
+        seconds["iteration_s"] = seconds["map_update_s"] + seconds["calibrate_s"] + seconds["plan_s"]
+        record = Iteration(
+            len(iterations),
+            float(state.t),
+            np.asarray(p_cmd, dtype=np.float64),
+            mode_cmd,
+            update,
+            recal,
+            remaining,
+            result,
+            error,
+            command,
+            blend,
+            until,
+            stopped_by,
+            seconds,
+            tuple(notes),
+        )
+        iterations.append(record)
+        if on_iteration is not None:
+            on_iteration(record)
+        # 3. what next
+        finished = command is not None and done_on_command >= float(command.t[-1]) - 1e-6
+        robot_s = float(state.t)
+        decision = decide(
+            finished=finished,
+            goal_offset=np.asarray(state.position) - goal,
+            mode_ok=state.mode is goal_mode,
+            tolerance=cfg.goal_tolerance_m,
+            collision=collision,
+            iterations=len(iterations),
+            robot_s=robot_s,
+            wall_s=time.perf_counter() - started,
+            config=cfg,
+            no_plan=no_plan,
+        )
+        if decision.action != "continue" or cfg.loop == "open":
+            if decision.action == "continue":
+                decision = Decision("stop", "the open loop plans once")
+            break
+    return MissionResult(
+        cfg,
+        tuple(iterations),
+        tuple(executed),
+        decision,
+        np.asarray(goal),
+        goal_mode,
+        T_world_start,
+        imagination,
+        measured,
+        time.perf_counter() - started,
+    )
+
+
+def _plan(
+    measured: MeasuredMap,
+    waypoints: Waypoints,
+    imagined: PointCloud,
+    robot: RobotConfig,
+    cfg: MissionConfig,
+    mode: Mode,
+) -> tuple[PlanResult | None, str | None]:
+    """Plan through ``waypoints`` on the measured map (with its viewpoints and the calibrated
+    imagination); a planning failure is its message."""
+    try:
+        world_map = build_map(
+            measured.cloud(),
+            robot,
+            include=waypoints.positions,
+            viewpoints=measured.viewpoints,
+            start=waypoints[0].position if mode is Mode.GROUND else None,
+            imagined=imagined,
+        )
+        return plan(world_map, waypoints, robot, modes=cfg.modes), None
+    except TadreamerError as exc:
+        return None, str(exc)
+
+
+def _free_ahead(command: Trajectory, at: float, measured: MeasuredMap, robot: RobotConfig) -> bool:
+    ahead = tail(command, at)
+    return len(contradictions(ahead, measured.points, robot.radius, robot.ride_height, STEP_M)) == 0
+
+
+def _execute(
+    world: World,
+    command: Trajectory,
+    target: float,
+    cfg: MissionConfig,
+    measured: MeasuredMap,
+    robot: RobotConfig,
+    executed: list[Execution],
+) -> tuple[float, str, MeasuredMap, MapUpdate, Any, bool, float]:
+    """Execute ``command`` up to ``target`` in steps of ``check_s``, observing after each step;
+    stop early on a collision or when a new frame contradicts the command ahead. Returns how far it
+    got, why it stopped, the grown map, the last update, the state, whether it collided and the
+    wall seconds spent adding frames to the map."""
+    done = 0.0
+    map_s = 0.0
+    update = MapUpdate(0, 0, 0, len(measured))
+    stopped_by = "horizon"
+    state = None
+    step = math.inf if cfg.loop == "open" else cfg.check_s
+    while True:
+        until = min(target, done + step)
+        piece = tail(command, done) if done > 0 else command
+        execution = world.execute(piece, until - done)
+        executed.append(execution)
+        state = execution.final
+        done = until
+        if execution.stopped == "collision":
+            return done, "collision", measured, update, state, True, map_s
+        seen: Sensing = world.observe()
+        points = seen.cloud_in_world()
+        t0 = time.perf_counter()
+        measured, update = measured.add(points, seen.origin)
+        map_s += time.perf_counter() - t0
+        if done >= target - 1e-9:
+            if target >= float(command.t[-1]) - 1e-9:
+                stopped_by = "end of plan"
+            break
+        ahead = tail(command, done)
+        if len(contradictions(ahead, points, robot.radius, robot.ride_height, STEP_M)):
+            stopped_by = "new geometry on the plan ahead"
+            break
+    return done, stopped_by, measured, update, state, False, map_s

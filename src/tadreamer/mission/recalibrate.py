@@ -1,0 +1,152 @@
+"""Re-calibration of the imagined cloud against the grown map: cold once, then warm.
+
+Cold is :func:`tadreamer.calibration.calibrate` (stage 1's FoV and scale search, then stage 2's
+hypotheses and refinement) on whatever the map holds. Warm starts stage 2's final refinement
+(trimmed ICP, per-axis scale + R, t, the same identity-centred pose prior) from the last result
+on the grown map and skips the global search: the last map is already in the right basin, and the
+new returns mainly add support far along the route, where the first frame's scale was
+extrapolated. A warm result that a voiding warning would reject, or that fits worse than the
+previous map does on the same data, falls back to a cold calibration (said in ``how``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from tadreamer.calibration import Calibration, CalibrationOptions, calibrate, prepare_measured
+from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator
+from tadreamer.calibration.icp import run_icp
+from tadreamer.calibration.settings import IcpSettings
+from tadreamer.calibration.stage2 import pose_prior
+from tadreamer.calibration_record import CalibrationWarning, WarningCode
+from tadreamer.frames import FloatArray
+
+__all__ = ["Recalibration", "recalibrate"]
+
+#: A warm start is near its optimum: one round of at most this many estimator updates …
+WARM_ITERATIONS = 15
+#: … each of at most this many block-coordinate sweeps.
+WARM_SWEEPS = 20
+
+
+@dataclass(frozen=True, eq=False)
+class Recalibration:
+    """A calibration and how it was reached: ``how`` is "cold", "warm" or "cold (warm fell back:
+    …)"; ``seconds`` its wall time; ``measured_points`` the map size it used."""
+
+    calibration: Calibration
+    how: str
+    seconds: float
+    measured_points: int
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "how": self.how,
+            "seconds": self.seconds,
+            "measured_points": self.measured_points,
+            "calibration": self.calibration.to_dict(),
+        }
+
+
+def recalibrate(
+    imagined: FloatArray,
+    measured: FloatArray,
+    image_hfov: float,
+    *,
+    camera_hfov: float | None = None,
+    previous: Calibration | None = None,
+    options: CalibrationOptions | None = None,
+) -> Recalibration:
+    """Calibrate ``imagined`` (N, 3, ``start``) against ``measured`` (M, 3, ``start``): cold
+    without ``previous``, else warm from it (see the module docstring)."""
+    options = options or CalibrationOptions()
+    started = time.perf_counter()
+    if previous is None or previous.must_not_use:
+        cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov, options=options)
+        return Recalibration(cal, "cold", time.perf_counter() - started, len(measured))
+    warm, why = _warm(imagined, measured, previous, options)
+    if warm is not None:
+        return Recalibration(warm, "warm", time.perf_counter() - started, len(measured))
+    cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov, options=options)
+    return Recalibration(cal, f"cold (warm fell back: {why})", time.perf_counter() - started, len(measured))
+
+
+def _warm(
+    imagined: FloatArray, measured: FloatArray, previous: Calibration, options: CalibrationOptions
+) -> tuple[Calibration | None, str]:
+    started = time.perf_counter()
+    if min(len(imagined), len(measured)) < options.warnings.min_points:
+        return None, "too few points"
+    with threadpool_limits(1):
+        prepared = prepare_measured(measured, options)
+        rng = np.random.default_rng(options.seed)
+        fit = imagined
+        if len(fit) > options.max_imagined_points:
+            fit = fit[np.sort(rng.choice(len(fit), options.max_imagined_points, replace=False))]
+        lo, hi = options.scales.bounds
+        prior = pose_prior(options.stage2, prepared.median_range)
+        estimator = AnisotropicSimilarityEstimator(
+            np.full(3, lo), np.full(3, hi), prior=prior, inner_iterations=WARM_SWEEPS
+        )
+        start = previous.transform
+        settings = IcpSettings.sized(
+            options, options.stage2.refine_points, iterations=WARM_ITERATIONS, rounds=1
+        )
+        targets_n = min(len(prepared), options.stage2.refine_points)
+        targets = prepared.points[np.sort(rng.choice(len(prepared), targets_n, replace=False))]
+        icp = run_icp(fit, prepared, estimator, start, settings, rng, targets, stage="mission-warm")
+        t = icp.transform
+        inlier = prepared.inlier_distance(options)
+        pairs = icp.pairs
+        rmse = pairs.rmse if len(pairs.weights) else math.nan
+        overlap = pairs.overlap(inlier) if len(pairs.weights) else 0.0
+    warnings: list[CalibrationWarning] = []
+    if overlap < options.warnings.min_overlap:
+        warnings.append(
+            CalibrationWarning(
+                WarningCode.LOW_OVERLAP,
+                f"only {100 * overlap:.0f}% of measured points lie within {inlier:.3g} m of the "
+                f"calibrated imagined cloud (minimum {100 * options.warnings.min_overlap:.0f}%)",
+            )
+        )
+    at_bound = [
+        k
+        for k in range(3)
+        if math.isclose(t.scale[k], lo, rel_tol=1e-6) or math.isclose(t.scale[k], hi, rel_tol=1e-6)
+    ]
+    if at_bound:
+        return None, f"scale at its bound on axis {'xyz'[at_bound[0]]}"
+    cal = Calibration(
+        method=f"{previous.method} (warm)",
+        scale=t.scale,
+        rotation=t.rotation,
+        translation=t.translation,
+        stage1=previous.stage1,
+        rmse=rmse,
+        overlap=overlap,
+        iterations=icp.iterations,
+        converged=icp.converged,
+        warnings=tuple(warnings),
+        timing={
+            "stage1_s": 0.0,
+            "stage2_s": time.perf_counter() - started,
+            "total_s": time.perf_counter() - started,
+        },
+        stage2_scale=t.scale / previous.stage1.scale if _positive(previous.stage1.scale) else np.ones(3),
+        inlier_distance=inlier,
+        options=options.to_dict(),
+        seed=options.seed,
+    )
+    if cal.must_not_use:
+        return None, "; ".join(str(w) for w in cal.warnings)
+    return cal, ""
+
+
+def _positive(scale: object) -> bool:
+    s = np.asarray(scale, dtype=np.float64).reshape(-1)
+    return s.shape == (3,) and bool(np.all(np.isfinite(s)) and np.all(s > 0))

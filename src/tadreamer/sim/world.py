@@ -1,0 +1,305 @@
+"""A simulated robot in a scenario's world, behind the mission loop's :class:`World` interface.
+
+The robot has a true state (known only here) and an odometry estimate (what it reports):
+
+- **Tracking** (``execute``): the controller follows the commanded trajectory in the robot's
+  estimated frame with a bounded error: on the ground a lateral offset of at most
+  ``lateral_error_m`` across the heading while the body follows the true terrain (its height is
+  the ground's plus the ride height); in the air a position offset of at most ``air_error_m``.
+  Each take-off and landing holds the robot for ``takeoff_s`` / ``landing_s`` more (spool-up,
+  touch-down).
+- **Odometry**: every step's motion is integrated with noise growing with the step's length
+  (``OdometryConfig``: position σ per metre, yaw σ per metre), so the estimate drifts from the
+  truth as the robot moves; the true motion is the one that makes the estimate follow the command.
+- **Sensing** (``observe``): the ToF frame is rendered from the true sensor pose
+  (:func:`tadreamer.sim.tof.measure`) and given in the sensor's frame with the *estimated* pose;
+  an RGB frame is rendered from the same true pose.
+- **Collisions** are judged at every executed sample against the exact scene (never a map): the
+  body sphere (``robot_radius``) reaching a non-ground primitive, or a flying body reaching the
+  ground, stops the robot there (``Execution.stopped = "collision"``).
+
+Every draw comes from ``numpy.random.SeedSequence(seed)``'s children, one per stream, so a mission
+is reproducible from its seed. Everything here is simulation (``source: "sim"``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tadreamer.errors import ValidationError
+from tadreamer.frames import M_START_CAM, FloatArray, Frame, invert_transform, transform_points
+from tadreamer.robot_state import Execution, Imagination, RobotState, Sensing
+from tadreamer.sim.camera import CameraConfig, body_pose, camera_pose
+from tadreamer.sim.odometry import OdometryConfig
+from tadreamer.sim.render import render, to_uint8
+from tadreamer.sim.scenarios import Scenario
+from tadreamer.sim.tof import ToFConfig, measure
+from tadreamer.types import Event, Mode, PointCloud, Trajectory
+
+__all__ = ["SimImaginer", "SimWorld", "SimWorldConfig", "TrueLog"]
+
+#: Seed streams (children of SeedSequence(seed)).
+_TOF, _ODOMETRY, _TRACKING, _IMAGINE = range(4)
+
+
+@dataclass(frozen=True)
+class SimWorldConfig:
+    """The simulated robot: tracking bounds (m), mode-change times (s), odometry drift, sensors."""
+
+    lateral_error_m: float = 0.05
+    air_error_m: float = 0.08
+    error_period_s: float = 4.0
+    takeoff_s: float = 0.8
+    landing_s: float = 0.6
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    tof: ToFConfig = field(default_factory=ToFConfig)
+    camera: CameraConfig = field(default_factory=lambda: CameraConfig(96, 72, 80.0))
+    rgb: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("lateral_error_m", "air_error_m", "takeoff_s", "landing_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValidationError(f"sim world {name} must be >= 0, got {getattr(self, name)}")
+        if not self.error_period_s > 0:
+            raise ValidationError(f"sim world error_period_s must be > 0, got {self.error_period_s}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "lateral_error_m": self.lateral_error_m,
+            "air_error_m": self.air_error_m,
+            "error_period_s": self.error_period_s,
+            "takeoff_s": self.takeoff_s,
+            "landing_s": self.landing_s,
+            "odometry": dict(self.odometry.__dict__),
+            "tof": dict(self.tof.__dict__),
+            "camera": dict(self.camera.__dict__),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class TrueLog:
+    """The true executed path: times (N,), body positions (N, 3) in ``world``, modes."""
+
+    t: FloatArray
+    position: FloatArray
+    modes: tuple[Mode, ...]
+
+
+class SimWorld:
+    """The robot in ``scenario``'s world, at its start pose, ``seed`` for every draw.
+
+    ``scene`` replaces the scenario's scene (a dynamic variant: the same task with the world
+    changed after the observation the imagination was made from)."""
+
+    def __init__(
+        self, scenario: Scenario, seed: int = 0, config: SimWorldConfig | None = None, scene: Any = None
+    ) -> None:
+        self.scenario = scenario
+        self.scene = scene if scene is not None else scenario.scene
+        self.config = config or SimWorldConfig()
+        streams = np.random.SeedSequence(seed).spawn(4)
+        self._rng = {k: np.random.default_rng(s) for k, s in enumerate(streams)}
+        T0 = scenario.T_world_start
+        self._true = np.array(T0[:3, 3], dtype=np.float64)
+        self._est = self._true.copy()
+        self._yaw_true = self._yaw_est = math.atan2(T0[1, 0], T0[0, 0])
+        self._velocity = np.zeros(3)
+        self._mode = Mode.GROUND
+        self._t = 0.0
+        self._log_t: list[FloatArray] = [np.zeros(1)]
+        self._log_p: list[FloatArray] = [self._true[None, :].copy()]
+        self._log_m: list[Mode] = [Mode.GROUND]
+        self.collided = False
+        self._phase = self._rng[_TRACKING].uniform(0.0, 2 * math.pi, 4)
+
+    # ------------------------------------------------------------------ World protocol
+
+    def observe(self) -> Sensing:
+        T_true = camera_pose(body_pose(self._true, self._yaw_true))
+        tof = measure(self.scene, T_true, self.config.tof, self._rng[_TOF])
+        in_sensor = transform_points(invert_transform(T_true), tof.cloud.points)
+        cloud = PointCloud(in_sensor, {}, Frame.SENSOR)
+        image = None
+        if self.config.rgb:
+            view = render(self.scene, self.config.camera.intrinsics, T_true)
+            image = to_uint8(view.rgb)
+        T_est = body_pose(self._est, self._yaw_est)
+        T_body_sensor = np.eye(4)
+        T_body_sensor[:3, :3] = M_START_CAM  # the ToF looks along the body's x axis, as the camera
+        return Sensing(self._t, cloud, T_est, T_body_sensor, self._state(), image)
+
+    def execute(self, trajectory: Trajectory, until: float) -> Execution:
+        if self.collided:
+            return Execution(np.zeros(0), np.zeros((0, 3)), (), self._state(), "collision")
+        cmd_t, cmd_p, cmd_v, cmd_yaw, modes = _command(trajectory, until, self.config)
+        if len(cmd_t) < 2:
+            return Execution(np.zeros(0), np.zeros((0, 3)), (), self._state(), None)
+        est = cmd_p + self._tracking_error(cmd_t + self._t, cmd_p, cmd_yaw, modes)
+        est[0] = self._est
+        true, yaw_true = self._true_motion(est, cmd_yaw, modes)
+        est = self._reported(true, est)
+        stop = self._first_collision(true, modes)
+        n = len(cmd_t) if stop is None else stop + 1
+        t_abs = self._t + cmd_t[:n]
+        self._log_t.append(t_abs[1:])
+        self._log_p.append(true[1:n])
+        self._log_m.extend(modes[1:n])
+        self._true, self._est = true[n - 1].copy(), est[n - 1].copy()
+        self._yaw_true, self._yaw_est = float(yaw_true[n - 1]), float(cmd_yaw[n - 1])
+        self._velocity = cmd_v[n - 1] if stop is None else np.zeros(3)
+        self._mode = modes[n - 1]
+        self._t = float(t_abs[-1])
+        if stop is not None:
+            self.collided = True
+        return Execution(
+            t_abs, est[:n], tuple(modes[:n]), self._state(), "collision" if stop is not None else None
+        )
+
+    # ------------------------------------------------------------------ ground truth
+
+    def truth(self) -> TrueLog:
+        """The true path so far (for judging; the loop never sees it)."""
+        return TrueLog(np.concatenate(self._log_t), np.vstack(self._log_p), tuple(self._log_m))
+
+    @property
+    def true_position(self) -> FloatArray:
+        return self._true.copy()
+
+    # ------------------------------------------------------------------ internals
+
+    def _state(self) -> RobotState:
+        return RobotState(self._t, self._est, self._velocity, self._yaw_est, self._mode)
+
+    def _tracking_error(self, t: FloatArray, p: FloatArray, yaw: FloatArray, modes: list[Mode]) -> FloatArray:
+        """Bounded smooth offsets at robot times ``t``: lateral on the ground, 3-D in the air."""
+        cfg = self.config
+        w = 2 * math.pi / cfg.error_period_s
+        ph = self._phase
+        ground = np.array([m is Mode.GROUND for m in modes])
+        lateral = cfg.lateral_error_m * np.sin(w * t + ph[0])
+        across = np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], axis=1)
+        air = cfg.air_error_m / math.sqrt(3) * np.stack([np.sin(w * t + ph[k + 1]) for k in range(3)], axis=1)
+        err = np.where(ground[:, None], lateral[:, None] * across, air)
+        return err * (1.0 - np.exp(-t / cfg.error_period_s))[:, None]  # none at the start
+
+    def _true_motion(
+        self, est: FloatArray, yaw: FloatArray, modes: list[Mode]
+    ) -> tuple[FloatArray, FloatArray]:
+        """The true path that makes the drifting odometry read ``est``; rolling bodies on the ground."""
+        cfg = self.config.odometry
+        rng = self._rng[_ODOMETRY]
+        d_est = np.diff(est, axis=0)
+        length = np.linalg.norm(d_est, axis=1)
+        noise = rng.standard_normal((len(d_est), 4))
+        dtheta = math.radians(cfg.yaw_noise_deg_per_m) * length * noise[:, 3]
+        theta = self._yaw_est - self._yaw_true + np.concatenate([[0.0], np.cumsum(dtheta)])  # est − true yaw
+        dp = d_est - cfg.translation_noise_per_m * length[:, None] * noise[:, :3]
+        c, s = np.cos(-theta[:-1]), np.sin(-theta[:-1])
+        d_true = np.stack([c * dp[:, 0] - s * dp[:, 1], s * dp[:, 0] + c * dp[:, 1], dp[:, 2]], axis=1)
+        true = self._true + np.vstack([np.zeros(3), np.cumsum(d_true, axis=0)])
+        ground = np.array([m is Mode.GROUND for m in modes])
+        if ground.any():
+            z = self.scene.ground_height(true[ground, 0], true[ground, 1]) + self.scenario.camera_height
+            true[ground, 2] = np.where(np.isfinite(z), z, true[ground, 2])
+        return true, yaw - theta
+
+    def _reported(self, true: FloatArray, est: FloatArray) -> FloatArray:
+        """The odometry's height on the ground follows the true terrain (it measures it); x, y and
+        the flying height are the tracked command."""
+        out = est.copy()
+        out[1:, 2] = self._est[2] + np.cumsum(np.diff(true[:, 2]))
+        return out
+
+    def _first_collision(self, true: FloatArray, modes: list[Mode]) -> int | None:
+        r = self.scenario.robot_radius
+        clearance = self.scene.obstacle_distance(true)
+        air = np.array([m is Mode.AIR for m in modes])
+        above = self.scene.height_above_ground(true)
+        bad = (clearance < r) | (air & (above < r))
+        bad[0] = False
+        return int(np.argmax(bad)) if bad.any() else None
+
+
+def _command(
+    traj: Trajectory, until: float, cfg: SimWorldConfig
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, list[Mode]]:
+    """The commanded samples up to ``until`` (interpolated there), with each take-off and landing
+    held for its time (the samples after it are later by that much)."""
+    t = traj.t - traj.t[0]
+    until = float(min(max(until, 0.0), t[-1]))
+    keep = np.flatnonzero(t < until - 1e-9)
+    idx = list(keep)
+    P = [traj.position[i] for i in idx]
+    V = [traj.velocity[i] for i in idx]
+    Y = [float(traj.yaw[i]) for i in idx]
+    M = [traj.modes[i] for i in idx]
+    T = [float(t[i]) for i in idx]
+    E = [traj.events[i] for i in idx]
+    end = [float(np.interp(until, t, traj.position[:, k])) for k in range(3)]
+    j = max(0, int(np.searchsorted(t, until, side="right")) - 1)
+    T.append(until)
+    P.append(np.array(end))
+    V.append(np.array([float(np.interp(until, t, traj.velocity[:, k])) for k in range(3)]))
+    Y.append(float(np.interp(until, t, np.unwrap(traj.yaw))))
+    M.append(traj.modes[j])
+    E.append(None)
+    times = np.array(T)
+    hold = np.zeros(len(times))
+    for i, e in enumerate(E):
+        if e is Event.TAKEOFF:
+            hold[i:] += cfg.takeoff_s
+        elif e is Event.LAND:
+            hold[i:] += cfg.landing_s
+    # a held sample: the robot waits at the event's position before the rest follows
+    out_t, out_p, out_v, out_y, out_m = [], [], [], [], []
+    for i in range(len(times)):
+        if i and hold[i] > hold[i - 1]:
+            out_t.append(times[i] + hold[i - 1])
+            out_p.append(P[i])
+            out_v.append(np.zeros(3))
+            out_y.append(Y[i])
+            out_m.append(M[i])
+        out_t.append(times[i] + hold[i])
+        out_p.append(P[i])
+        out_v.append(V[i])
+        out_y.append(Y[i])
+        out_m.append(M[i])
+    ot = np.array(out_t)
+    good = np.concatenate([[True], np.diff(ot) > 1e-9])
+    return (
+        ot[good],
+        np.array(out_p)[good],
+        np.array(out_v)[good],
+        np.array(out_y)[good],
+        [m for m, g in zip(out_m, good, strict=True) if g],
+    )
+
+
+class SimImaginer:
+    """The sim video and reconstruction backends behind the loop's ``Imaginer``: one candidate of
+    the scenario's imagination model (:func:`tadreamer.sim.imagination.simulate_candidate`, a
+    distorted world rendered along the true route) from ``seed``. It imagines from the start pose
+    only (the model renders the scenario's route, not from the robot's current pose)."""
+
+    def __init__(self, scenario: Scenario, seed: int = 0, camera: CameraConfig | None = None) -> None:
+        self.scenario = scenario
+        self.seed = seed
+        self.camera = camera or CameraConfig(96, 72, 80.0)
+        self.rounds = 0
+
+    def imagine(self, observation: Sensing, instruction: str) -> Imagination:
+        from tadreamer.sim.imagination import ImaginationConfig, simulate_candidate
+
+        if self.rounds:
+            raise ValidationError("the sim imaginer renders from the start pose only; it cannot re-imagine")
+        self.rounds += 1
+        candidate = simulate_candidate(
+            self.scenario, seed=self.seed, config=ImaginationConfig(camera=self.camera)
+        )
+        return Imagination(
+            candidate.reconstruction, candidate.timeline, math.radians(self.camera.hfov_deg), "sim", 1
+        )
