@@ -82,6 +82,7 @@ COMMANDS: dict[str, CommandEntry] = {
         "tadreamer.cli.run",
         "Run the whole pipeline: observation → imagine → reconstruct → calibrate → plan → report.",
     ),
+    "mission": CommandEntry("tadreamer.cli.mission", "Closed-loop mission (simulated): observe, replan."),
     "batch": CommandEntry(
         "tadreamer.cli.batch",
         "Many runs from one spec (sources × instructions × seeds), in-process or on Ray, with a summary.",

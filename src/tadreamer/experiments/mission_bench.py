@@ -83,61 +83,17 @@ def run_cell(
 ) -> dict[str, Any]:
     """One mission in simulation, judged (see the module docstring); the cell's dict of
     :data:`CELL_FIELDS`. With ``options.keep`` the run folder is ``keep/<scenario>-seed<seed>-<loop>/``."""
-    from tadreamer.mission import MissionConfig, run_mission
-    from tadreamer.mission.files import write_first_observation, write_iteration, write_result
-    from tadreamer.sim.scenarios import get_scenario
-    from tadreamer.sim.world import SimImaginer, SimWorld
+    from tadreamer.mission import MissionConfig
 
     if loop not in LOOPS:
         raise ValidationError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
     opts = options or MissionBenchOptions()
     started = time.perf_counter()
-    sc = get_scenario(scenario)
     config = MissionConfig.from_dict(
         {**dict(opts.mission), "loop": loop, "goal_tolerance_m": opts.goal_tolerance_m}
     )
-    world = SimWorld(sc, seed)
-    imaginer = SimImaginer(sc, seed)
     run = Path(opts.keep) / f"{scenario}-seed{seed}-{loop}" if opts.keep else None
-    record: Callable[[Any], Any] | None = None
-    if run is not None:
-        run.mkdir(parents=True, exist_ok=True)
-        first_seen: list[Any] = []
-        original_observe = world.observe
-
-        def observe_first() -> Any:  # the first observation goes to RUN/observation/ as well
-            seen = original_observe()
-            if not first_seen:
-                first_seen.append(seen)
-                write_first_observation(
-                    run / "observation", seen, sc.instruction, world.config.camera.intrinsics
-                )
-            return seen
-
-        world.observe = observe_first  # type: ignore[method-assign]
-
-        def record(it: Any) -> None:
-            write_iteration(run, it)
-
-    result = run_mission(world, imaginer, sc.instruction, robot_for(sc), config, on_iteration=record)
-    checks, goal_error = judge(scenario, world, opts.goal_tolerance_m)
-    if run is not None:
-        truth = world.truth()
-        write_result(run, result, {"source": "sim", "judge": {**checks, "goal_error_m": goal_error}})
-        from tadreamer.io.atomic import write_json_atomic
-
-        write_json_atomic(
-            run / "mission" / "truth.json",
-            {
-                "source": "sim",
-                "frame": "world",
-                "samples": [
-                    {"t": float(t), "position": [float(v) for v in p], "mode": m.value}
-                    for t, p, m in zip(truth.t, truth.position, truth.modes, strict=True)
-                ],
-            },
-            indent=None,
-        )
+    result, checks, goal_error = simulated_mission(scenario, seed, config, run)
     secs = result.iteration_seconds()
     return {
         "scenario": scenario,
@@ -153,6 +109,64 @@ def run_cell(
         "seconds": time.perf_counter() - started,
         "max_iteration_s": max(secs) if secs else 0.0,
     }
+
+
+def simulated_mission(
+    scenario: str,
+    seed: int,
+    config: Any,
+    run: Path | None = None,
+    on_iteration: Callable[[Any], None] | None = None,
+) -> tuple[Any, dict[str, bool], float]:
+    """The mission ``config`` in ``scenario``'s simulated world from ``seed``: the result, the
+    judge's checks and the goal error (m). With ``run``, its files go there as the mission goes
+    (``observation/``, ``mission/``; plus ``mission/truth.json``, the true path, ``source: sim``)."""
+    from tadreamer.io.atomic import write_json_atomic
+    from tadreamer.mission import run_mission
+    from tadreamer.mission.files import write_first_observation, write_iteration, write_result
+    from tadreamer.sim.scenarios import get_scenario
+    from tadreamer.sim.world import SimImaginer, SimWorld
+
+    sc = get_scenario(scenario)
+    world = SimWorld(sc, seed)
+    imaginer = SimImaginer(sc, seed)
+    first_seen: list[Any] = []
+    observe = world.observe
+
+    def observe_first() -> Any:  # the first observation goes to RUN/observation/ as well
+        seen = observe()
+        if run is not None and not first_seen:
+            first_seen.append(seen)
+            write_first_observation(run / "observation", seen, sc.instruction, world.config.camera.intrinsics)
+        return seen
+
+    def record(it: Any) -> None:
+        if run is not None:
+            write_iteration(run, it)
+        if on_iteration is not None:
+            on_iteration(it)
+
+    if run is not None:
+        run.mkdir(parents=True, exist_ok=True)
+    world.observe = observe_first  # type: ignore[method-assign]
+    result = run_mission(world, imaginer, sc.instruction, robot_for(sc), config, on_iteration=record)
+    checks, goal_error = judge(scenario, world, config.goal_tolerance_m)
+    if run is not None:
+        truth = world.truth()
+        verdict = {**checks, "success": all(checks.values()), "goal_error_m": goal_error}
+        write_result(
+            run, result, {"source": "sim", "scenario": scenario, "seed": int(seed), "judge": verdict}
+        )
+        samples = [
+            {"t": float(t), "position": [float(v) for v in p], "mode": m.value}
+            for t, p, m in zip(truth.t, truth.position, truth.modes, strict=True)
+        ]
+        write_json_atomic(
+            run / "mission" / "truth.json",
+            {"source": "sim", "frame": "world", "samples": samples},
+            indent=None,
+        )
+    return result, checks, goal_error
 
 
 def robot_for(scenario: Any) -> Any:

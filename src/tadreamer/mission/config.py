@@ -8,7 +8,6 @@ the run config's unified schema takes it over::
     horizon_m = 2.0            # replan after this much path …
     horizon_s = 6.0            # … or this much time, whichever comes first
     check_s = 1.0              # observe this often while executing (new geometry can stop early)
-    blend_s = 1.0              # a replan joins the executing trajectory over this long
     goal_tolerance_m = 0.5     # the goal is reached this close (horizontally and vertically)
     max_iterations = 30        # stop conditions
     max_robot_s = 300.0
@@ -33,7 +32,7 @@ from typing import Any
 from tadreamer.errors import ConfigError
 from tadreamer.io.tomlfile import read_toml
 
-__all__ = ["MissionConfig", "MissionFile", "load_mission_file"]
+__all__ = ["LOOPS", "MissionConfig", "MissionFile", "load_mission_file"]
 
 LOOPS = ("closed", "open")
 RECALIBRATE = ("warm", "cold")
@@ -48,7 +47,6 @@ class MissionConfig:
     horizon_m: float = 2.0
     horizon_s: float = 6.0
     check_s: float = 1.0
-    blend_s: float = 1.0
     goal_tolerance_m: float = 0.5
     max_iterations: int = 30
     max_robot_s: float = 300.0

@@ -9,7 +9,8 @@ Steps of :func:`run_mission`:
    from the last result), move the route's waypoints into ``world`` with it, keep those still
    ahead of the robot, plan from the commanded state on the map (the calibrated imagination fills
    in where nothing was measured) and join the plan to the executing trajectory
-   (:func:`~tadreamer.mission.replan.splice`).
+   (it brakes to rest on the path it is executing, :func:`~tadreamer.mission.replan.brake`, and
+   the plan starts from there).
 2. Execute to the next decision point (a horizon in distance or time, off any mode change),
    observing every ``check_s``: each new frame grows the map, and a return inside the robot's body
    on the plan ahead ends the step at once.
@@ -38,10 +39,11 @@ from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
 from tadreamer.mission.recalibrate import Recalibration, recalibrate
 from tadreamer.mission.replan import (
+    brake,
     contradictions,
     decision_time,
+    join,
     remaining_waypoints,
-    splice,
     state_at,
     tail,
 )
@@ -56,6 +58,10 @@ __all__ = ["Decision", "Iteration", "MissionResult", "decide", "run_mission"]
 
 #: A return this much above the ground a rolling robot stands on counts as an obstacle.
 STEP_M = 0.1
+#: The share of the acceleration limit the robot brakes with at a decision point.
+BRAKE_FRACTION = 0.8
+#: A decision point this close (s) before a take-off or landing moves past it.
+SETTLE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -109,8 +115,9 @@ class Iteration:
     """One iteration: the robot clock ``t`` and commanded position where it began, the map update
     (``map_update``, map size), the re-calibration, the remaining route (``world``), the plan
     (None when planning failed, with ``plan_error``), the command executed from here (``command``,
-    time from 0), how the replan joined (``blend_s``), how far it was executed (``until``) and why
-    it stopped there (``stopped_by``), and wall seconds per step (``seconds``)."""
+    time from 0: braking to rest on the last command for ``brake_s``, then the plan), how far it
+    was executed (``until``) and why it stopped there (``stopped_by``), and wall seconds per step
+    (``seconds``)."""
 
     index: int
     t: float
@@ -122,7 +129,7 @@ class Iteration:
     plan: PlanResult | None
     plan_error: str | None
     command: Trajectory | None
-    blend_s: float
+    brake_s: float
     until: float
     stopped_by: str
     seconds: dict[str, float]
@@ -139,7 +146,7 @@ class Iteration:
             if self.recalibration is None
             else {"how": self.recalibration.how, "seconds": self.recalibration.seconds},
             "plan_error": self.plan_error,
-            "blend_s": self.blend_s,
+            "brake_s": self.brake_s,
             "until": self.until,
             "stopped_by": self.stopped_by,
             "seconds": dict(self.seconds),
@@ -261,10 +268,13 @@ def run_mission(
     while True:
         t_iter = time.perf_counter()
         # 1. re-calibrate, move the route, plan from the commanded state
+        stopping: Trajectory | None = None
         if command is None:
             p_cmd, mode_cmd = state.position, state.mode
-        else:
-            p_cmd, _, _, _, mode_cmd = state_at(command, done_on_command)
+        else:  # plan from where the robot comes to rest on the path it is executing
+            _, _, _, _, mode_now = state_at(command, done_on_command)
+            stopping = brake(command, done_on_command, _deceleration(robot, mode_now))
+            p_cmd, mode_cmd = stopping.position[-1], stopping.modes[-1]
         recal = recalibrate(
             fused.points,
             transform_points(T_start_world, measured.points),
@@ -275,9 +285,12 @@ def run_mission(
         )
         t_cal = time.perf_counter()
         notes: list[str] = []
+        voiding = "; ".join(str(w) for w in recal.calibration.warnings if w.must_not_use)
         if recal.calibration.must_not_use and previous is not None:
-            notes.append("re-calibration voided; the last calibration is kept")
+            notes.append(f"re-calibration voided ({voiding}); the last calibration is kept")
         else:
+            if recal.calibration.must_not_use:
+                notes.append(f"the first calibration is voided ({voiding}); used for want of another")
             previous = recal.calibration
         cal = previous if previous is not None else recal.calibration
         route_world = cal.apply_waypoints(route_start).transformed(T_world_start, Frame.WORLD)
@@ -286,16 +299,19 @@ def run_mission(
         imagined_world = PointCloud(
             transform_points(T_world_start, cal.apply_points(fused.points)), {}, Frame.WORLD
         )
-        result, error = _plan(measured, remaining, imagined_world, robot, cfg, mode_cmd)
+        result, error, covered = _plan(measured, remaining, imagined_world, robot, cfg, mode_cmd)
+        if result is not None and covered < len(remaining):
+            notes.append(
+                f"planned {covered - 1} of the {len(remaining) - 1} waypoints ahead "
+                f"(the rest could not be planned yet: {error})"
+            )
+            error = None
         t_plan = time.perf_counter()
-        blend = 0.0
+        braking = 0.0
         no_plan: str | None = None
         if result is not None:
-            new = result.trajectory
-            if command is None:
-                command = new
-            else:
-                command, blend = splice(command, done_on_command, new, cfg.blend_s)
+            command = result.trajectory if stopping is None else join(stopping, result.trajectory)
+            braking = 0.0 if stopping is None else float(stopping.t[-1])
             done_on_command = 0.0
         elif command is not None and _free_ahead(command, done_on_command, measured, robot):
             notes.append(f"replan failed ({error}); the executing plan is kept")
@@ -310,7 +326,7 @@ def run_mission(
             if cfg.loop == "open":
                 target = float(remaining_cmd.t[-1])
             else:
-                target = decision_time(remaining_cmd, cfg.horizon_m, cfg.horizon_s, cfg.blend_s)
+                target = decision_time(remaining_cmd, cfg.horizon_m, cfg.horizon_s, SETTLE_S)
             until, stopped_by, measured, update, state, collision, map_s = _execute(
                 world, remaining_cmd, target, cfg, measured, robot, executed
             )
@@ -328,7 +344,7 @@ def run_mission(
             result,
             error,
             command,
-            blend,
+            braking,
             until,
             stopped_by,
             seconds,
@@ -377,21 +393,46 @@ def _plan(
     robot: RobotConfig,
     cfg: MissionConfig,
     mode: Mode,
-) -> tuple[PlanResult | None, str | None]:
+) -> tuple[PlanResult | None, str | None, int]:
     """Plan through ``waypoints`` on the measured map (with its viewpoints and the calibrated
-    imagination); a planning failure is its message."""
-    try:
-        world_map = build_map(
-            measured.cloud(),
-            robot,
-            include=waypoints.positions,
-            viewpoints=measured.viewpoints,
-            start=waypoints[0].position if mode is Mode.GROUND else None,
-            imagined=imagined,
-        )
-        return plan(world_map, waypoints, robot, modes=cfg.modes), None
-    except TadreamerError as exc:
-        return None, str(exc)
+    imagination). When the whole rest of the route cannot be planned yet (it runs beyond what is
+    measured), plan to an earlier waypoint of it: the robot goes as far as it can see and replans
+    from there (the closed loop only: the open loop plans the whole route or nothing). Returns the
+    plan (None, with the first failure's message, when none worked) and how
+    many of the waypoints it covers."""
+    n = len(waypoints)
+    first_error: str | None = None
+    for count in _prefix_lengths(n) if cfg.loop == "closed" else [n]:
+        wps = Waypoints(waypoints.frame, waypoints.items[:count])
+        try:
+            world_map = build_map(
+                measured.cloud(),
+                robot,
+                include=wps.positions,
+                viewpoints=measured.viewpoints,
+                start=wps[0].position if mode is Mode.GROUND else None,
+                imagined=imagined,
+            )
+            return plan(world_map, wps, robot, modes=cfg.modes), first_error, count
+        except TadreamerError as exc:
+            first_error = first_error or str(exc)
+    return None, first_error, 0
+
+
+def _prefix_lengths(n: int) -> list[int]:
+    """The whole route, then about two thirds, one half and one third of it (at least 2 waypoints)."""
+    out = [n]
+    for frac in (2 / 3, 1 / 2, 1 / 3):
+        k = max(2, math.ceil(frac * n))
+        if k < out[-1]:
+            out.append(k)
+    return out
+
+
+def _deceleration(robot: RobotConfig, mode: Mode) -> float:
+    """How hard the robot brakes at a decision point: most of its mode's acceleration limit."""
+    limits = robot.ground if mode is Mode.GROUND else robot.air
+    return BRAKE_FRACTION * float(limits.max_acceleration)
 
 
 def _free_ahead(command: Trajectory, at: float, measured: MeasuredMap, robot: RobotConfig) -> bool:

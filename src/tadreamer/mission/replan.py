@@ -4,18 +4,17 @@
   progress along the route never goes back), behind the robot's own state as the first one.
 - :func:`decision_time`: where on the executing trajectory the next decision falls (a horizon in
   distance or time), moved off a mode change so that a replan never starts inside one.
-- :func:`splice`: the new plan joined to the old one. The planner starts from rest; the robot at
-  the decision point does not. Over a blend window the command moves from the old trajectory to
-  the new with a quintic smoothstep w (w, w′, w″ are 0 at the start and w′, w″ at the end), so
-  position, velocity and acceleration are those of the old trajectory at the junction and those of
-  the new one after the window; the mode is the same on both sides (mode changes happen at rest).
+- :func:`brake` and :func:`join`: the planner's trajectories start from rest; the robot at the
+  decision point does not. It keeps to the path it is executing and slows to rest on it (its
+  acceleration limit), while the new plan is made from that stop; the command is the braking piece
+  then the new plan. Position and velocity are continuous (the velocity falls linearly to zero and
+  the new plan starts from zero there) and so is the mode (it stays while braking; mode changes
+  happen at rest). (Blending the old trajectory into a plan that starts at rest was tried first:
+  continuous too, but it asked for 4-5 m/s² to catch a 1 m/s robot up with a plan starting at rest.)
 - :func:`contradictions`: samples of the plan ahead that new returns put inside the robot's body.
 """
 
 from __future__ import annotations
-
-import dataclasses
-import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +23,10 @@ from scipy.spatial import cKDTree
 from tadreamer.frames import FloatArray, Frame
 from tadreamer.types import Mode, Trajectory, Waypoint, Waypoints
 
-__all__ = ["contradictions", "decision_time", "remaining_waypoints", "splice", "state_at", "tail"]
+__all__ = ["brake", "contradictions", "decision_time", "join", "remaining_waypoints", "state_at", "tail"]
+
+#: Sample spacing (s) of a braking piece, as the planner samples its trajectories.
+SAMPLE_S = 0.05
 
 
 def remaining_waypoints(
@@ -116,46 +118,65 @@ def tail(traj: Trajectory, t: float) -> Trajectory:
     )
 
 
-def splice(old: Trajectory, at: float, new: Trajectory, blend_s: float) -> tuple[Trajectory, float]:
-    """The command from the decision point ``at`` (a time on ``old``) on: ``old`` blended into
-    ``new`` (which starts at rest where ``old`` is at ``at``) over a window of at most
-    ``blend_s``, shorter when either changes mode sooner. Returns the trajectory (time from 0) and
-    the window used (0 when none was needed: the robot was at rest)."""
-    cont = tail(old, at)
-    speed = float(np.linalg.norm(cont.velocity[0]))
-    window = min(blend_s, _first_change(cont), _first_change(new), float(new.t[-1]), float(cont.t[-1]))
-    if speed < 1e-3 or window <= 1e-3:
-        return new, 0.0
-    t = new.t
-    inside = t < window
-    tb = t[inside]
-    s = tb / window
-    w = s**3 * (10 - 15 * s + 6 * s**2)
-    dw = 30 * s**2 * (1 - s) ** 2 / window
-    ddw = 60 * s * (1 - s) * (1 - 2 * s) / window**2
-    po = np.stack([np.interp(tb, cont.t, cont.position[:, k]) for k in range(3)], axis=1)
-    vo = np.stack([np.interp(tb, cont.t, cont.velocity[:, k]) for k in range(3)], axis=1)
-    ao = np.stack([np.interp(tb, cont.t, cont.acceleration[:, k]) for k in range(3)], axis=1)
-    pn, vn, an = new.position[inside], new.velocity[inside], new.acceleration[inside]
-    W, dW, ddW = w[:, None], dw[:, None], ddw[:, None]
-    P, V, A = new.position.copy(), new.velocity.copy(), new.acceleration.copy()
-    P[inside] = (1 - W) * po + W * pn
-    V[inside] = (1 - W) * vo + W * vn + dW * (pn - po)
-    A[inside] = (1 - W) * ao + W * an + 2 * dW * (vn - vo) + ddW * (pn - po)
-    yo = np.interp(tb, cont.t, np.unwrap(cont.yaw))
-    yaw = new.yaw.copy()
-    yn = np.unwrap(new.yaw)[inside]
-    yaw[inside] = np.angle(np.exp(1j * ((1 - w) * yo + w * (yo + _wrap(yn - yo)))))
-    return dataclasses.replace(new, position=P, velocity=V, acceleration=A, yaw=yaw), window
+def brake(traj: Trajectory, at: float, deceleration: float) -> Trajectory:
+    """``traj`` from ``at`` on, slowed to rest along its own path at ``deceleration`` (m/s²):
+    position and velocity are those of ``traj`` at ``at``, the speed then falls linearly to zero,
+    the mode stays. The path is the one being executed (checked on the map it was planned on), so
+    the robot stops where it was going anyway. Time from 0; one sample when already at rest."""
+    p0, v0, _, yaw0, mode = state_at(traj, at)
+    speed = float(np.linalg.norm(v0))
+    rest = tail(traj, at)
+    if speed < 1e-3 or len(rest) < 2:
+        return _single(p0, yaw0, mode)
+    seg = np.linalg.norm(np.diff(rest.position, axis=0), axis=1)
+    s_along = np.concatenate([[0.0], np.cumsum(seg)])
+    stop_s = min(0.5 * speed**2 / deceleration, float(s_along[-1]))
+    duration = speed / deceleration
+    if stop_s < 0.5 * speed**2 / deceleration:  # the path ends sooner: it was stopping anyway
+        cut = rest.t <= float(np.interp(stop_s, s_along, rest.t)) + 1e-9
+        return Trajectory(
+            rest.t[cut],
+            rest.position[cut],
+            rest.velocity[cut],
+            rest.acceleration[cut],
+            rest.yaw[cut],
+            tuple(m for m, c in zip(rest.modes, cut, strict=True) if c),
+            tuple(e for e, c in zip(rest.events, cut, strict=True) if c),
+        )
+    tau = np.unique(np.concatenate([np.arange(0.0, duration, SAMPLE_S), [duration]]))
+    s = speed * tau - 0.5 * deceleration * tau**2
+    pos = np.stack([np.interp(s, s_along, rest.position[:, k]) for k in range(3)], axis=1)
+    ahead = np.diff(rest.position, axis=0) / np.maximum(seg, 1e-12)[:, None]
+    idx = np.clip(np.searchsorted(s_along, s, side="right") - 1, 0, len(ahead) - 1)
+    tangent = ahead[idx]
+    tangent[0] = v0 / speed
+    vel = tangent * (speed - deceleration * tau)[:, None]
+    vel[-1] = 0.0
+    acc = -deceleration * tangent
+    yaw = np.interp(s, s_along, np.unwrap(rest.yaw))
+    return Trajectory(tau, pos, vel, acc, yaw, (mode,) * len(tau), (None,) * len(tau))
 
 
-def _wrap(a: FloatArray) -> FloatArray:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+def _single(p: FloatArray, yaw: float, mode: Mode) -> Trajectory:
+    z = np.zeros((1, 3))
+    return Trajectory(np.zeros(1), p[None, :], z, z, np.array([yaw]), (mode,), (None,))
 
 
-def _first_change(traj: Trajectory) -> float:
-    idx = _change_indices(traj)
-    return float(traj.t[idx[0]] - traj.t[0]) if len(idx) else math.inf
+def join(stopping: Trajectory, new: Trajectory) -> Trajectory:
+    """``stopping`` (ending at rest) followed by ``new`` (starting at rest where it ends)."""
+    if len(stopping) < 2:
+        return new
+    offset = float(stopping.t[-1])
+    later = new.t + offset > offset + 1e-9
+    return Trajectory(
+        np.concatenate([stopping.t, new.t[later] + offset]),
+        np.vstack([stopping.position, new.position[later]]),
+        np.vstack([stopping.velocity, new.velocity[later]]),
+        np.vstack([stopping.acceleration, new.acceleration[later]]),
+        np.concatenate([stopping.yaw, new.yaw[later]]),
+        (*stopping.modes, *(m for m, k in zip(new.modes, later, strict=True) if k)),
+        (*stopping.events, *(e for e, k in zip(new.events, later, strict=True) if k)),
+    )
 
 
 def contradictions(

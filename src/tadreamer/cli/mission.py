@@ -1,0 +1,91 @@
+"""`tadreamer mission`: the closed loop (execute, observe, re-calibrate, replan) in a simulated world."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from tadreamer.cli.common import ForceOption, QuietOption, Steps, console, handle_errors, preflight
+
+_SUMMARY = "Closed-loop mission (simulated): observe, replan."
+
+
+@handle_errors
+def mission_command(
+    config: Annotated[
+        Path,
+        typer.Option(
+            "--config",
+            help="Run config (TOML) with a [mission] table (horizon, tolerances, limits) and "
+            "[mission.sim] (scenario, seed); [run] out is the output folder.",
+        ),
+    ],
+    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: [run] out).")] = None,
+    loop: Annotated[
+        str | None,
+        typer.Option(
+            "--loop",
+            help="'closed' (replan as the map grows) or 'open' (plan once); default: [mission] loop.",
+        ),
+    ] = None,
+    force: ForceOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Run one mission in the scenario's simulated world (sensor noise, odometry drift and tracking
+    errors from the seed) and judge the robot's true path against the exact scene.
+
+    Writes OUT/observation/ (the first frame as the loop saw it) and OUT/mission/: iter-K/ per
+    iteration (map update, calibration, remaining route, trajectory), executed.json, truth.json (the
+    true path), summary.json and map.ply. Exit 0 when the mission succeeded, 1 otherwise."""
+    from tadreamer.errors import ConfigError
+    from tadreamer.experiments.mission_bench import simulated_mission
+    from tadreamer.io.atomic import staged_directory
+    from tadreamer.mission import load_mission_file
+    from tadreamer.mission.config import LOOPS
+    from tadreamer.sim.scenarios import get_scenario
+
+    # 1. the config, checked whole, and the output folder, before anything runs
+    spec = load_mission_file(config)
+    target = out or spec.out
+    if target is None:
+        raise ConfigError(f"{config}: give --out or [run] out")
+    settings = spec.mission
+    if loop is not None:
+        if loop not in LOOPS:
+            raise ConfigError(f"--loop must be one of {', '.join(LOOPS)}, got {loop!r}")
+        settings = dataclasses.replace(settings, loop=loop)
+    get_scenario(spec.scenario)
+    preflight(folders={"--out": target}, inputs={"--config": config}, force=force)
+    # 2. the mission, a line per iteration
+    steps = Steps("mission (simulated)", settings.max_iterations, quiet=quiet)
+    with staged_directory(target) as tmp, steps:
+
+        def show(it: Any) -> None:
+            plan = "planned" if it.plan is not None else f"no plan ({it.plan_error})"
+            how = it.recalibration.how if it.recalibration is not None else "-"
+            steps.line(f"iteration {it.index}: t={it.t:.1f} s, {how} calibration, {plan}, {it.stopped_by}")
+            steps.advance(1)
+
+        result, checks, goal_error = simulated_mission(spec.scenario, spec.seed, settings, tmp, show)
+    # 3. the verdict
+    ok = all(checks.values())
+    console.print(
+        f"{spec.scenario} seed {spec.seed} ({settings.loop} loop, simulated): {result.decision.action} — "
+        f"{result.decision.reason}; {len(result.iterations)} iterations, {result.seconds:.0f} s"
+    )
+    console.print(
+        "judged on the true path: "
+        + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in checks.items())
+        + f", goal error {goal_error:.2f} m → {'success' if ok else 'FAILED'}"
+    )
+    console.print(f"wrote {target}")
+    if not ok:
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``mission`` command to ``app``."""
+    app.command("mission", short_help=_SUMMARY)(mission_command)

@@ -1,0 +1,49 @@
+"""The measured map: one point per voxel (the latest), bounded memory, viewpoints kept in step."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tadreamer.errors import ValidationError
+from tadreamer.frames import Frame
+from tadreamer.mission import MeasuredMap
+
+
+def test_one_point_per_voxel_the_latest_return_wins():
+    m0 = MeasuredMap.empty(voxel=0.1)
+    m1, u1 = m0.add(np.array([[0.01, 0.01, 0.01], [0.02, 0.02, 0.02], [0.55, 0.0, 0.0]]), np.zeros(3))
+    assert len(m1) == 2 and u1.new_voxels == 2 and u1.returns == 3
+    m2, u2 = m1.add(np.array([[0.05, 0.05, 0.05], [1.05, 0.0, 0.0]]), np.array([1.0, 0.0, 0.0]))
+    assert len(m2) == 3 and u2.new_voxels == 1 and u2.dropped == 0
+    near = m2.points[np.linalg.norm(m2.points, axis=1) < 0.2]
+    assert np.allclose(near, [[0.05, 0.05, 0.05]])  # the second frame's return replaced the first's
+    assert len(m2.viewpoints) == 2 and m2.updates == 2
+    cloud = m2.cloud()
+    assert cloud.frame is Frame.WORLD and np.array_equal(cloud.attributes["viewpoint"], m2.viewpoint)
+    # each point's viewpoint is the sensor origin that measured it last
+    origin_of = m2.viewpoints[m2.viewpoint]
+    assert np.allclose(origin_of[np.linalg.norm(m2.points - [0.55, 0, 0], axis=1) < 1e-9], [[0, 0, 0]])
+    assert np.allclose(origin_of[np.linalg.norm(m2.points - [1.05, 0, 0], axis=1) < 1e-9], [[1, 0, 0]])
+
+
+def test_memory_is_bounded_and_the_oldest_voxels_go_first():
+    rng = np.random.default_rng(0)
+    m = MeasuredMap.empty(voxel=0.05, max_points=500)
+    for k in range(5):
+        frame = rng.uniform(0, 1, (400, 3)) + np.array([2.0 * k, 0, 0])  # each frame somewhere new
+        m, update = m.add(frame, np.array([2.0 * k, 0, 0]))
+        assert len(m) <= 500
+    assert update.dropped > 0
+    assert m.points[:, 0].min() > 5.0  # only the latest frames' voxels are left
+    assert set(np.unique(m.viewpoint)) == set(range(len(m.viewpoints)))  # no viewpoint left unused
+    assert len(m.viewpoints) < 5
+
+
+def test_non_finite_returns_are_skipped_and_bad_settings_refused():
+    m, update = MeasuredMap.empty().add(np.array([[np.nan, 0, 0], [0, 0, 1.0]]), np.zeros(3))
+    assert len(m) == 1 and update.returns == 1
+    with pytest.raises(ValidationError, match="voxel"):
+        MeasuredMap.empty(voxel=0.0)
+    with pytest.raises(ValidationError, match="max_points"):
+        MeasuredMap.empty(max_points=0)
