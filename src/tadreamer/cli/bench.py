@@ -263,6 +263,87 @@ def pipeline_command(
     _write_results(result.to_dict, result.to_markdown, out_json, out_md)
 
 
+@bench_app.command("mission")
+@handle_errors
+def mission_command(
+    scenarios: Annotated[
+        str | None,
+        typer.Option(
+            "--scenarios",
+            help="Comma-separated scenario names (default: all seven); the dynamic variants "
+            "red-box-1+box and square+person (an obstacle enters the route after the start) too.",
+        ),
+    ] = None,
+    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds (default: 0,1,2).")] = "0,1,2",
+    loops: Annotated[
+        str, typer.Option("--loops", help="Comma-separated loops: closed (replan as the map grows), open.")
+    ] = "closed,open",
+    keep: Annotated[
+        Path | None,
+        typer.Option("--keep", help="Keep every cell's run folder as DIR/<scenario>-seed<seed>-<loop>/."),
+    ] = None,
+    out_json: Annotated[Path | None, typer.Option("--out-json", help="Write all cells as JSON here.")] = None,
+    out_md: Annotated[Path | None, typer.Option("--out-md", help="Write the table as Markdown here.")] = None,
+    workers: WorkersOption = None,
+    ray_address: RayAddressOption = None,
+    max_parallel: MaxParallelOption = None,
+    force: ForceOption = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Missions in simulation over scenarios × seeds × loops, judged on the robot's true path
+    (success: within 0.5 m of the true route's end horizontally and vertically, no collision with
+    the exact scene, the expected modes); per cell the iterations, re-calibrations and times.
+
+    Each cell is one task, run where the other benchmarks run theirs (--workers, --ray-address)."""
+    from tadreamer.errors import ConfigError
+    from tadreamer.experiments.mission_bench import LOOPS, MissionBenchOptions, run_mission_bench
+    from tadreamer.experiments.table2 import parse_list
+    from tadreamer.sim.scenarios import list_scenarios
+    from tadreamer.sim.world import DYNAMIC_VARIANTS
+
+    preflight(files={"--out-json": out_json, "--out-md": out_md}, folders={"--keep": keep}, force=force)
+    known = [*list_scenarios(), *DYNAMIC_VARIANTS]
+    names = parse_list(scenarios, known, "scenarios") or tuple(list_scenarios())
+    loop_list = parse_list(loops, LOOPS, "loops")
+    assert loop_list is not None
+    try:
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+    except ValueError:
+        raise ConfigError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    if not seed_list or min(seed_list) < 0:
+        raise ConfigError(f"--seeds needs at least one seed >= 0, got {seeds!r}")
+    options = MissionBenchOptions(keep=None if keep is None else str(keep.absolute()))
+    cells = len(names) * len(seed_list) * len(loop_list)
+    with (
+        open_executor(workers, ray_address, max_parallel, quiet=quiet, tasks=cells) as executor,
+        Steps("missions in simulation", cells, quiet=quiet) as steps,
+    ):
+        result = run_mission_bench(
+            names, seed_list, loop_list, options, progress=_step_lines(steps), executor=executor
+        )
+        where = executor.describe()
+    table = Table(title=f"missions in simulation, seeds {seed_list} (simulated)")
+    for col in ("scenario", "loop", "success", "collisions", "goal err (m)", "iterations", "seconds"):
+        table.add_column(col, justify="left" if col in ("scenario", "loop") else "right")
+    for name in names:
+        for loop in loop_list:
+            group = [c for c in result.cells if c["scenario"] == name and c["loop"] == loop]
+            table.add_row(
+                name,
+                loop,
+                f"{sum(c['success'] for c in group)}/{len(group)}",
+                str(sum(not c["collision_free"] for c in group)),
+                f"{sum(c['goal_error_m'] for c in group) / len(group):.2f}",
+                f"{sum(c['iterations'] for c in group) / len(group):.1f}",
+                f"{sum(c['seconds'] for c in group) / len(group):.0f}",
+            )
+    console.print(table)
+    console.print(
+        f"{result.machine}; {where}; load average {result.load[0]:.1f} at the start; {result.seconds:.0f} s"
+    )
+    _write_results(result.to_dict, result.to_markdown, out_json, out_md)
+
+
 def _fmt(made: float, marde: float) -> str:
     if made != made or marde != marde:  # NaN: no common valid pixels
         return "n/a"

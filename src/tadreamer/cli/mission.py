@@ -19,16 +19,16 @@ def mission_command(
         Path,
         typer.Option(
             "--config",
-            help="Run config (TOML) with a [mission] table (horizon, tolerances, limits) and "
-            "[mission.sim] (scenario, seed); [run] out is the output folder.",
+            help="Run config (TOML) with a \\[mission] table (horizon, tolerances, limits) and "
+            "\\[mission.sim] (scenario, seed); \\[run] out is the output folder.",
         ),
     ],
-    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: [run] out).")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: \\[run] out).")] = None,
     loop: Annotated[
         str | None,
         typer.Option(
             "--loop",
-            help="'closed' (replan as the map grows) or 'open' (plan once); default: [mission] loop.",
+            help="'closed' (replan as the map grows) or 'open' (plan once); default: \\[mission] loop.",
         ),
     ] = None,
     force: ForceOption = False,
@@ -57,7 +57,10 @@ def mission_command(
         if loop not in LOOPS:
             raise ConfigError(f"--loop must be one of {', '.join(LOOPS)}, got {loop!r}")
         settings = dataclasses.replace(settings, loop=loop)
-    get_scenario(spec.scenario)
+    from tadreamer.sim.world import DYNAMIC_VARIANTS
+
+    if spec.scenario not in DYNAMIC_VARIANTS:
+        get_scenario(spec.scenario)
     preflight(folders={"--out": target}, inputs={"--config": config}, force=force)
     # 2. the mission, a line per iteration
     steps = Steps("mission (simulated)", settings.max_iterations, quiet=quiet)

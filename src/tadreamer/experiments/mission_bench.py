@@ -1,6 +1,8 @@
 """Missions over the simulated scenarios, seeds and loops, judged against the exact world.
 
 One cell = one (scenario, seed, loop): a :class:`~tadreamer.sim.world.SimWorld` of the scenario
+(or of a dynamic variant, :data:`~tadreamer.sim.world.DYNAMIC_VARIANTS`: an obstacle enters the
+route after the start)
 (sensor noise, odometry drift and tracking errors from the seed), the sim imaginer (one candidate
 of the imagination model, seed ``seed``) and the mission loop, ``closed`` (re-observe, re-calibrate,
 replan) or ``open`` (one plan on the first frame, executed to its end by the same tracking model).
@@ -125,10 +127,11 @@ def simulated_mission(
     from tadreamer.mission import run_mission
     from tadreamer.mission.files import write_first_observation, write_iteration, write_result
     from tadreamer.sim.scenarios import get_scenario
-    from tadreamer.sim.world import SimImaginer, SimWorld
+    from tadreamer.sim.world import SimImaginer, SimWorld, dynamic_variant, split_variant
 
-    sc = get_scenario(scenario)
-    world = SimWorld(sc, seed)
+    base, variant = split_variant(scenario)
+    sc, arrivals = dynamic_variant(variant) if variant else (get_scenario(base), ())
+    world = SimWorld(sc, seed, arrivals=arrivals)
     imaginer = SimImaginer(sc, seed)
     first_seen: list[Any] = []
     observe = world.observe
@@ -150,7 +153,7 @@ def simulated_mission(
         run.mkdir(parents=True, exist_ok=True)
     world.observe = observe_first  # type: ignore[method-assign]
     result = run_mission(world, imaginer, sc.instruction, robot_for(sc), config, on_iteration=record)
-    checks, goal_error = judge(scenario, world, config.goal_tolerance_m)
+    checks, goal_error = judge(world, config.goal_tolerance_m)
     if run is not None:
         truth = world.truth()
         verdict = {**checks, "success": all(checks.values()), "goal_error_m": goal_error}
@@ -179,19 +182,19 @@ def robot_for(scenario: Any) -> Any:
     )
 
 
-def judge(scenario: str, world: Any, tolerance: float) -> tuple[dict[str, bool], float]:
+def judge(world: Any, tolerance: float) -> tuple[dict[str, bool], float]:
     """``reached``, ``collision_free``, ``modes_ok`` of ``world``'s true path, and the goal error (m)."""
-    from tadreamer.sim.scenarios import get_scenario, mode_sequence
+    from tadreamer.sim.scenarios import mode_sequence
     from tadreamer.types import Mode
 
-    sc = get_scenario(scenario)
+    sc = world.scenario
     truth = world.truth()
     P = truth.position
     goal = sc.route.positions[-1]
     end = P[-1]
     air = np.array([m is Mode.AIR for m in truth.modes])
-    clearance = world.scene.obstacle_distance(P)
-    above = world.scene.height_above_ground(P)
+    clearance = truth.clearance  # against the world as it was at each sample (dynamic variants)
+    above = sc.scene.height_above_ground(P)
     r = float(sc.robot_radius)
     checks = {
         "reached": bool(

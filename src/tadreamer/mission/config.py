@@ -15,6 +15,7 @@ the run config's unified schema takes it over::
     voxel_m = 0.05             # the measured map's voxel and its bound
     max_map_points = 150000
     recalibrate = "warm"       # or "cold": every re-calibration from scratch
+    focus_m = 4.0              # a warm re-calibration fits the points this near the route ahead
     modes = "strict"           # the planner's mode policy ("repair": fly around blocked legs)
     [mission.sim]              # the simulated world `tadreamer mission` runs in
     scenario = "red-box-2"
@@ -54,6 +55,7 @@ class MissionConfig:
     voxel_m: float = 0.05
     max_map_points: int = 150_000
     recalibrate: str = "warm"
+    focus_m: float = 4.0
     modes: str = "strict"
 
     def __post_init__(self) -> None:

@@ -275,6 +275,12 @@ def run_mission(
             _, _, _, _, mode_now = state_at(command, done_on_command)
             stopping = brake(command, done_on_command, _deceleration(robot, mode_now))
             p_cmd, mode_cmd = stopping.position[-1], stopping.modes[-1]
+        ahead = None
+        if previous is not None:  # the route still ahead, in ``start``, where the last map put it
+            route_now = previous.apply_points(route_start.positions)
+            ahead = np.vstack(
+                [transform_points(T_start_world, np.asarray(p_cmd)[None, :]), route_now[progress:]]
+            )
         recal = recalibrate(
             fused.points,
             transform_points(T_start_world, measured.points),
@@ -282,6 +288,8 @@ def run_mission(
             camera_hfov=imagination.camera_hfov,
             previous=previous if cfg.recalibrate == "warm" else None,
             options=calibration,
+            focus=ahead,
+            focus_radius=cfg.focus_m,
         )
         t_cal = time.perf_counter()
         notes: list[str] = []

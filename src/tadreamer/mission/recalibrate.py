@@ -1,12 +1,15 @@
 """Re-calibration of the imagined cloud against the grown map: cold once, then warm.
 
 Cold is :func:`tadreamer.calibration.calibrate` (stage 1's FoV and scale search, then stage 2's
-hypotheses and refinement) on whatever the map holds. Warm starts stage 2's final refinement
-(trimmed ICP, per-axis scale + R, t, the same identity-centred pose prior) from the last result
-on the grown map and skips the global search: the last map is already in the right basin, and the
-new returns mainly add support far along the route, where the first frame's scale was
-extrapolated. A warm result that a voiding warning would reject, or that fits worse than the
-previous map does on the same data, falls back to a cold calibration (said in ``how``).
+hypotheses and refinement) on whatever the map holds. Warm refines the last result on the grown
+map and skips the global search (the last map is already in the right basin): one round of
+trimmed ICP for R, t and one common factor on the last result's axis ratios (stage 2's warm-up
+estimator, with the same identity-centred pose prior), on the points near the route still ahead
+(``focus``): the new returns add support far along the route, where the first frame's scale was
+extrapolated, and that is where the remaining waypoints are. Freeing the three scales there was
+tried first: on a slope the vertical scale traded against the tilt and ran from 0.99 to 0.15 over
+eight iterations. A warm result at a scale bound or with a voiding warning falls back to a cold
+calibration (said in ``how``).
 """
 
 from __future__ import annotations
@@ -16,10 +19,11 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from tadreamer.calibration import Calibration, CalibrationOptions, calibrate, prepare_measured
-from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator
+from tadreamer.calibration.estimators import IsotropicSimilarityEstimator
 from tadreamer.calibration.icp import run_icp
 from tadreamer.calibration.settings import IcpSettings
 from tadreamer.calibration.stage2 import pose_prior
@@ -28,10 +32,8 @@ from tadreamer.frames import FloatArray
 
 __all__ = ["Recalibration", "recalibrate"]
 
-#: A warm start is near its optimum: one round of at most this many estimator updates …
+#: A warm start is near its optimum: one round of at most this many estimator updates.
 WARM_ITERATIONS = 15
-#: … each of at most this many block-coordinate sweeps.
-WARM_SWEEPS = 20
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,19 +63,44 @@ def recalibrate(
     camera_hfov: float | None = None,
     previous: Calibration | None = None,
     options: CalibrationOptions | None = None,
+    focus: FloatArray | None = None,
+    focus_radius: float = 4.0,
 ) -> Recalibration:
     """Calibrate ``imagined`` (N, 3, ``start``) against ``measured`` (M, 3, ``start``): cold
-    without ``previous``, else warm from it (see the module docstring)."""
+    without ``previous``, else warm from it (see the module docstring), on the points within
+    ``focus_radius`` of ``focus`` (K, 3, ``start``: the route ahead) when enough lie there."""
     options = options or CalibrationOptions()
     started = time.perf_counter()
     if previous is None or previous.must_not_use:
         cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov, options=options)
         return Recalibration(cal, "cold", time.perf_counter() - started, len(measured))
+    if focus is not None and len(focus) and focus_radius > 0:
+        imagined, measured = _near(imagined, measured, previous, np.asarray(focus), focus_radius, options)
     warm, why = _warm(imagined, measured, previous, options)
     if warm is not None:
         return Recalibration(warm, "warm", time.perf_counter() - started, len(measured))
     cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov, options=options)
     return Recalibration(cal, f"cold (warm fell back: {why})", time.perf_counter() - started, len(measured))
+
+
+def _near(
+    imagined: FloatArray,
+    measured: FloatArray,
+    previous: Calibration,
+    focus: FloatArray,
+    radius: float,
+    options: CalibrationOptions,
+) -> tuple[FloatArray, FloatArray]:
+    """The imagined points (placed by ``previous``) and measured points within ``radius`` of
+    ``focus``; all of them when fewer than ``10 · warnings.min_points`` of either lie there."""
+    tree = cKDTree(focus)
+    d_im, _ = tree.query(previous.apply_points(imagined), distance_upper_bound=radius)
+    d_me, _ = tree.query(measured, distance_upper_bound=radius)
+    keep_im, keep_me = np.isfinite(d_im), np.isfinite(d_me)
+    enough = 10 * options.warnings.min_points
+    if keep_im.sum() < enough or keep_me.sum() < enough:
+        return imagined, measured
+    return imagined[keep_im], measured[keep_me]
 
 
 def _warm(
@@ -90,9 +117,7 @@ def _warm(
             fit = fit[np.sort(rng.choice(len(fit), options.max_imagined_points, replace=False))]
         lo, hi = options.scales.bounds
         prior = pose_prior(options.stage2, prepared.median_range)
-        estimator = AnisotropicSimilarityEstimator(
-            np.full(3, lo), np.full(3, hi), prior=prior, inner_iterations=WARM_SWEEPS
-        )
+        estimator = IsotropicSimilarityEstimator(lo, hi, shape=previous.scale, prior=prior)
         start = previous.transform
         settings = IcpSettings.sized(
             options, options.stage2.refine_points, iterations=WARM_ITERATIONS, rounds=1

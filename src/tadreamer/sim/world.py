@@ -36,11 +36,21 @@ from tadreamer.robot_state import Execution, Imagination, RobotState, Sensing
 from tadreamer.sim.camera import CameraConfig, body_pose, camera_pose
 from tadreamer.sim.odometry import OdometryConfig
 from tadreamer.sim.render import render, to_uint8
-from tadreamer.sim.scenarios import Scenario
+from tadreamer.sim.route import densify
+from tadreamer.sim.scenarios import Scenario, get_scenario
+from tadreamer.sim.scene import Box, Cylinder, Primitive, Scene
 from tadreamer.sim.tof import ToFConfig, measure
 from tadreamer.types import Event, Mode, PointCloud, Trajectory
 
-__all__ = ["SimImaginer", "SimWorld", "SimWorldConfig", "TrueLog"]
+__all__ = [
+    "DYNAMIC_VARIANTS",
+    "SimImaginer",
+    "SimWorld",
+    "SimWorldConfig",
+    "TrueLog",
+    "dynamic_variant",
+    "split_variant",
+]
 
 #: Seed streams (children of SeedSequence(seed)).
 _TOF, _ODOMETRY, _TRACKING, _IMAGINE = range(4)
@@ -82,24 +92,31 @@ class SimWorldConfig:
 
 @dataclass(frozen=True, eq=False)
 class TrueLog:
-    """The true executed path: times (N,), body positions (N, 3) in ``world``, modes."""
+    """The true executed path: times (N,), body positions (N, 3) in ``world``, modes, and each
+    sample's distance to the nearest non-ground primitive of the world as it was then (N,)."""
 
     t: FloatArray
     position: FloatArray
     modes: tuple[Mode, ...]
+    clearance: FloatArray
 
 
 class SimWorld:
     """The robot in ``scenario``'s world, at its start pose, ``seed`` for every draw.
 
-    ``scene`` replaces the scenario's scene (a dynamic variant: the same task with the world
-    changed after the observation the imagination was made from)."""
+    ``arrivals`` ((robot time s, primitive), …) change the world during the mission (a dynamic
+    variant: an obstacle enters after the observation the imagination was made from); sensing and
+    collisions use the world as it is at each moment."""
 
     def __init__(
-        self, scenario: Scenario, seed: int = 0, config: SimWorldConfig | None = None, scene: Any = None
+        self,
+        scenario: Scenario,
+        seed: int = 0,
+        config: SimWorldConfig | None = None,
+        arrivals: tuple[tuple[float, Primitive], ...] = (),
     ) -> None:
         self.scenario = scenario
-        self.scene = scene if scene is not None else scenario.scene
+        self.arrivals = tuple(sorted(arrivals, key=lambda a: a[0]))
         self.config = config or SimWorldConfig()
         streams = np.random.SeedSequence(seed).spawn(4)
         self._rng = {k: np.random.default_rng(s) for k, s in enumerate(streams)}
@@ -113,8 +130,19 @@ class SimWorld:
         self._log_t: list[FloatArray] = [np.zeros(1)]
         self._log_p: list[FloatArray] = [self._true[None, :].copy()]
         self._log_m: list[Mode] = [Mode.GROUND]
+        self._log_c: list[FloatArray] = [self.scene_at(0.0).obstacle_distance(self._true[None, :])]
         self.collided = False
         self._phase = self._rng[_TRACKING].uniform(0.0, 2 * math.pi, 4)
+
+    @property
+    def scene(self) -> Scene:
+        """The world as it is now."""
+        return self.scene_at(self._t)
+
+    def scene_at(self, t: float) -> Scene:
+        """The world at robot time ``t``: the scenario's scene with what has arrived by then."""
+        added = [p for ta, p in self.arrivals if ta <= t]
+        return self.scenario.scene.with_primitives(added) if added else self.scenario.scene
 
     # ------------------------------------------------------------------ World protocol
 
@@ -142,11 +170,13 @@ class SimWorld:
         est[0] = self._est
         true, yaw_true = self._true_motion(est, cmd_yaw, modes)
         est = self._reported(true, est)
-        stop = self._first_collision(true, modes)
+        clearance = self._clearance(self._t + cmd_t, true)
+        stop = self._first_collision(true, modes, clearance)
         n = len(cmd_t) if stop is None else stop + 1
         t_abs = self._t + cmd_t[:n]
         self._log_t.append(t_abs[1:])
         self._log_p.append(true[1:n])
+        self._log_c.append(clearance[1:n])
         self._log_m.extend(modes[1:n])
         self._true, self._est = true[n - 1].copy(), est[n - 1].copy()
         self._yaw_true, self._yaw_est = float(yaw_true[n - 1]), float(cmd_yaw[n - 1])
@@ -163,7 +193,12 @@ class SimWorld:
 
     def truth(self) -> TrueLog:
         """The true path so far (for judging; the loop never sees it)."""
-        return TrueLog(np.concatenate(self._log_t), np.vstack(self._log_p), tuple(self._log_m))
+        return TrueLog(
+            np.concatenate(self._log_t),
+            np.vstack(self._log_p),
+            tuple(self._log_m),
+            np.concatenate(self._log_c),
+        )
 
     @property
     def true_position(self) -> FloatArray:
@@ -214,11 +249,19 @@ class SimWorld:
         out[1:, 2] = self._est[2] + np.cumsum(np.diff(true[:, 2]))
         return out
 
-    def _first_collision(self, true: FloatArray, modes: list[Mode]) -> int | None:
+    def _clearance(self, t: FloatArray, true: FloatArray) -> FloatArray:
+        """Distance of each sample to the obstacles of the world at its time."""
+        out = self.scenario.scene.obstacle_distance(true)
+        for ta, prim in self.arrivals:
+            later = t >= ta
+            if later.any():
+                out[later] = np.minimum(out[later], prim.signed_distance(true[later]))
+        return out
+
+    def _first_collision(self, true: FloatArray, modes: list[Mode], clearance: FloatArray) -> int | None:
         r = self.scenario.robot_radius
-        clearance = self.scene.obstacle_distance(true)
         air = np.array([m is Mode.AIR for m in modes])
-        above = self.scene.height_above_ground(true)
+        above = self.scenario.scene.height_above_ground(true)
         bad = (clearance < r) | (air & (above < r))
         bad[0] = False
         return int(np.argmax(bad)) if bad.any() else None
@@ -303,3 +346,43 @@ class SimImaginer:
         return Imagination(
             candidate.reconstruction, candidate.timeline, math.radians(self.camera.hfov_deg), "sim", 1
         )
+
+
+# --------------------------------------------------------------------------- dynamic variants
+
+#: name → (scenario, what enters, when (robot s), where along the true route (share of its length)).
+DYNAMIC_VARIANTS: dict[str, tuple[str, str, float, float]] = {
+    "red-box-1+box": ("red-box-1", "box", 2.0, 0.7),
+    "square+person": ("square", "person", 3.0, 0.55),
+}
+
+
+def split_variant(name: str) -> tuple[str, str | None]:
+    """(scenario, variant name or None) of a bench scenario name such as ``red-box-1+box``."""
+    if name in DYNAMIC_VARIANTS:
+        return DYNAMIC_VARIANTS[name][0], name
+    return name, None
+
+
+def dynamic_variant(name: str) -> tuple[Scenario, tuple[tuple[float, Primitive], ...]]:
+    """The scenario of a dynamic variant and its arrival: a box put on the ground route, or a
+    person (a 1.7 m cylinder) stepping onto it, at a point of the true route, after the start (the
+    imagination and the first frame do not show it: only a loop that keeps looking avoids it)."""
+    if name not in DYNAMIC_VARIANTS:
+        raise ValidationError(
+            f"unknown dynamic variant {name!r}; expected one of: {', '.join(DYNAMIC_VARIANTS)}"
+        )
+    base, kind, at_s, share = DYNAMIC_VARIANTS[name]
+    sc = get_scenario(base)
+    pts, _ = densify(sc.route, 0.05)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    x, y, _ = pts[int(np.searchsorted(s, share * s[-1]))]
+    z0 = float(sc.scene.ground_height(np.array([x]), np.array([y]))[0])
+    prim: Primitive
+    if kind == "box":
+        prim = Box(name="arrival/box", center=(x, y, z0 + 0.25), size=(0.5, 0.5, 0.5), color=(0.3, 0.5, 0.8))
+    else:
+        prim = Cylinder(
+            name="arrival/person", center_xy=(x, y), radius=0.25, z0=z0, z1=z0 + 1.7, color=(0.6, 0.4, 0.3)
+        )
+    return sc, ((at_s, prim),)
