@@ -47,3 +47,13 @@ def test_non_finite_returns_are_skipped_and_bad_settings_refused():
         MeasuredMap.empty(voxel=0.0)
     with pytest.raises(ValidationError, match="max_points"):
         MeasuredMap.empty(max_points=0)
+
+
+def test_the_recent_map_keeps_what_the_last_frames_saw():
+    m = MeasuredMap.empty(voxel=0.1)
+    for k in range(4):
+        m, _ = m.add(np.array([[float(k), 0.0, 0.0]]), np.array([float(k), 0.0, 1.0]))
+    recent = m.recent(2)
+    assert np.allclose(recent.points[:, 0], [2.0, 3.0])
+    assert np.allclose(recent.viewpoints[recent.viewpoint, 0], [2.0, 3.0])  # re-indexed with them
+    assert len(m.recent(10)) == 4

@@ -12,6 +12,7 @@ the run config's unified schema takes it over::
     max_iterations = 30        # stop conditions
     max_robot_s = 300.0
     max_wall_s = 1800.0
+    plan_frames = 6            # the planner's map: the voxels seen in the last this many frames
     voxel_m = 0.05             # the measured map's voxel and its bound
     max_map_points = 150000
     recalibrate = "warm"       # or "cold": every re-calibration from scratch
@@ -52,6 +53,7 @@ class MissionConfig:
     max_iterations: int = 30
     max_robot_s: float = 300.0
     max_wall_s: float = 1800.0
+    plan_frames: int = 6
     voxel_m: float = 0.05
     max_map_points: int = 150_000
     recalibrate: str = "warm"

@@ -60,6 +60,8 @@ __all__ = ["Decision", "Iteration", "MissionResult", "decide", "run_mission"]
 STEP_M = 0.1
 #: The share of the acceleration limit the robot brakes with at a decision point.
 BRAKE_FRACTION = 0.8
+#: A kept command needs at least this much (s) left to execute.
+MIN_AHEAD_S = 0.1
 #: A decision point this close (s) before a take-off or landing moves past it.
 SETTLE_S = 1.0
 
@@ -115,7 +117,8 @@ class Iteration:
     """One iteration: the robot clock ``t`` and commanded position where it began, the map update
     (``map_update``, map size), the re-calibration, the remaining route (``world``), the plan
     (None when planning failed, with ``plan_error``), the command executed from here (``command``,
-    time from 0: braking to rest on the last command for ``brake_s``, then the plan), how far it
+    time from 0 at this iteration: after a replan, braking to rest on the last command for
+    ``brake_s``, then the plan; the rest of the last command when it was kept), how far it
     was executed (``until``) and why it stopped there (``stopped_by``), and wall seconds per step
     (``seconds``)."""
 
@@ -307,7 +310,8 @@ def run_mission(
         imagined_world = PointCloud(
             transform_points(T_world_start, cal.apply_points(fused.points)), {}, Frame.WORLD
         )
-        result, error, covered = _plan(measured, remaining, imagined_world, robot, cfg, mode_cmd)
+        recent = measured.recent(cfg.plan_frames) if cfg.loop == "closed" else measured
+        result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd)
         if result is not None and covered < len(remaining):
             notes.append(
                 f"planned {covered - 1} of the {len(remaining) - 1} waypoints ahead "
@@ -328,9 +332,11 @@ def run_mission(
         seconds = {"map_update_s": map_s, "calibrate_s": t_cal - t_iter, "plan_s": t_plan - t_cal}
         # 2. execute to the next decision point, observing on the way
         until, stopped_by = 0.0, "no plan"
+        executing: Trajectory | None = None
         if no_plan is None and command is not None:
             t_exec = time.perf_counter()
             remaining_cmd = tail(command, done_on_command) if done_on_command > 0 else command
+            executing = remaining_cmd
             if cfg.loop == "open":
                 target = float(remaining_cmd.t[-1])
             else:
@@ -351,7 +357,7 @@ def run_mission(
             remaining,
             result,
             error,
-            command,
+            executing,
             braking,
             until,
             stopped_by,
@@ -444,6 +450,9 @@ def _deceleration(robot: RobotConfig, mode: Mode) -> float:
 
 
 def _free_ahead(command: Trajectory, at: float, measured: MeasuredMap, robot: RobotConfig) -> bool:
+    """Whether the command still has motion ahead and nothing measured lies on it."""
+    if float(command.t[-1]) - at < MIN_AHEAD_S:
+        return False
     ahead = tail(command, at)
     return len(contradictions(ahead, measured.points, robot.radius, robot.ride_height, STEP_M)) == 0
 

@@ -90,6 +90,22 @@ class MeasuredMap:
         )
         return grown, MapUpdate(len(new), new_voxels, dropped, len(points))
 
+    def recent(self, updates: int) -> MeasuredMap:
+        """The voxels seen in the last ``updates`` frames: what the robot measured lately, from
+        poses whose odometry has drifted little from each other (older voxels, measured through an
+        estimate that has drifted since, make ground look thick or stepped)."""
+        keep = self.seen > self.updates - updates
+        used, vidx = np.unique(self.viewpoint[keep], return_inverse=True)
+        return MeasuredMap(
+            self.voxel,
+            self.max_points,
+            self.points[keep],
+            vidx.astype(np.int64),
+            self.seen[keep],
+            self.viewpoints[used],
+            self.updates,
+        )
+
     def cloud(self) -> PointCloud:
         """The map as a ``world`` cloud with its ``viewpoint`` attribute (as the planner reads it)."""
         return PointCloud(self.points, {"viewpoint": self.viewpoint}, Frame.WORLD)

@@ -1,0 +1,65 @@
+"""The loop end to end in the simulated world (slow: each mission is a minute or more on 2 cores).
+
+red-box-2 seed 0 is the scene where the one-shot plan misses the goal by more than a metre (the
+imagined route's far end, extrapolated from the first ToF frame) and the closed loop, re-calibrated
+on what it sees on the way, ends within the tolerance; red-box-1+box puts a box on the ground route
+after the start."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from tadreamer.experiments.mission_bench import simulated_mission
+from tadreamer.mission import MissionConfig
+from tadreamer.mission.replan import state_at
+from tadreamer.types import Mode
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def red_box_2():
+    return {loop: simulated_mission("red-box-2", 0, MissionConfig(loop=loop)) for loop in ("open", "closed")}
+
+
+def test_the_open_loop_misses_the_goal_and_the_closed_loop_reaches_it(red_box_2):
+    open_result, open_checks, open_error = red_box_2["open"]
+    closed_result, closed_checks, closed_error = red_box_2["closed"]
+    assert len(open_result.iterations) == 1 and not open_checks["reached"] and open_error > 0.5
+    assert all(closed_checks.values()) and closed_error < 0.5
+    assert closed_result.reached and len(closed_result.iterations) > 1
+    hows = [it.recalibration.how for it in closed_result.iterations]
+    assert hows[0] == "cold" and "warm" in hows[1:]
+
+
+def test_every_replan_continues_the_command_being_executed(red_box_2):
+    result, _, _ = red_box_2["closed"]
+    its = [it for it in result.iterations if it.command is not None]
+    joined = 0
+    for before, after in itertools.pairwise(its):
+        if after.plan is None:  # the last command was kept
+            continue
+        p0, v0, _, _, m0 = state_at(before.command, before.until)
+        p1, v1, _, _, m1 = state_at(after.command, 0.0)
+        assert np.allclose(p0, p1, atol=1e-6) and np.allclose(v0, v1, atol=1e-6) and m0 is m1
+        joined += 1
+    assert joined >= 2
+    t, _, modes = result.executed_samples()
+    assert np.all(np.diff(t) > 0) and modes[0] is Mode.GROUND
+
+
+def test_a_box_put_on_the_route_is_found_on_the_new_map_and_avoided():
+    result, checks, _ = simulated_mission("red-box-1+box", 0, MissionConfig(loop="closed"))
+    assert checks["collision_free"]
+    assert any(it.stopped_by == "new geometry on the plan ahead" for it in result.iterations)
+    _, open_checks, _ = simulated_mission("red-box-1+box", 0, MissionConfig(loop="open"))
+    assert not open_checks["collision_free"]  # the one-shot plan drives into it
+
+
+def test_the_iteration_limit_stops_the_mission_and_says_so():
+    result, _, _ = simulated_mission("red-box-2", 1, MissionConfig(max_iterations=1))
+    assert result.decision.action == "stop" and "max_iterations (1)" in result.decision.reason
+    assert len(result.iterations) == 1 and not result.reached
