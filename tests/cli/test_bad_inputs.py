@@ -69,6 +69,9 @@ def _files(root: Path) -> None:
     (root / "robot_res.toml").write_text("[planner]\nresolution = 0.001\n")
     (root / "options_bad.toml").write_text("[search]\nno_such_setting = 1\n")
     (root / "config_bad.toml").write_text("[run]\nout = 3\n")
+    (root / "mission_key.toml").write_text('[run]\nout = "m"\n[mission]\nhorizon = 2\n')
+    (root / "mission_sim.toml").write_text('[run]\nout = "m"\n[mission]\n[mission.sim]\nscenario = "moon"\n')
+    (root / "mission_noout.toml").write_text("[mission]\nhorizon_m = 2.0\n")
     calibration = Calibration(
         method="ours", scale=[1.1, 1.0, 1.0], rotation=rotation_from_yaw(0.0), translation=[0, 0, 0],
         stage1=Stage1Result.unused(), rmse=0.01, overlap=0.9, iterations=3, converged=True,
@@ -403,6 +406,17 @@ for name, command, *expect in [
     ("batch: --workers 0", "batch batch.toml --out o --workers 0", "--workers"),
     ("batch: --budget-videos 0", "batch batch.toml --out o --budget-videos 0", "--budget-videos"),
     ("batch: an HTTP --ray-address", "batch batch.toml --out o --ray-address http://x", "--ray-address"),
+]:
+    case(name, command, *expect)
+
+# 5c. Missions: the [mission] table and the output are checked before anything is simulated.
+for name, command, *expect in [
+    ("mission: missing config", "mission --config no.toml", "no.toml", "not found"),
+    ("mission: unknown [mission] key", "mission --config mission_key.toml", "mission.horizon", "unknown key"),
+    ("mission: unknown scenario", "mission --config mission_sim.toml", "moon"),
+    ("mission: no output folder", "mission --config mission_noout.toml", "--out"),
+    ("mission: --loop half", "mission --config mission_noout.toml --out m --loop half", "--loop"),
+    ("mission: not a mission config", "mission --config config_bad.toml", "config_bad.toml"),
 ]:
     case(name, command, *expect)
 

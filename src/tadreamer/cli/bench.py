@@ -280,7 +280,7 @@ def mission_command(
     ] = "closed,open",
     keep: Annotated[
         Path | None,
-        typer.Option("--keep", help="Keep every cell's run folder as DIR/<scenario>-seed<seed>-<loop>/."),
+        typer.Option("--keep", help="Keep every cell's run folder under this folder (scenario-seedN-loop)."),
     ] = None,
     out_json: Annotated[Path | None, typer.Option("--out-json", help="Write all cells as JSON here.")] = None,
     out_md: Annotated[Path | None, typer.Option("--out-md", help="Write the table as Markdown here.")] = None,
