@@ -12,11 +12,11 @@ the run config's unified schema takes it over::
     max_iterations = 30        # stop conditions
     max_robot_s = 300.0
     max_wall_s = 1800.0
-    plan_frames = 6            # the planner's map: the voxels seen in the last this many frames
+    plan_frames = 0            # the planner's map: the voxels seen in the last this many frames (0: all)
     voxel_m = 0.05             # the measured map's voxel and its bound
     max_map_points = 150000
     recalibrate = "warm"       # or "cold": every re-calibration from scratch
-    focus_m = 4.0              # a warm re-calibration fits the points this near the route ahead
+    focus_m = 4.0              # a warm re-calibration fits the points this near the route ahead (0: all)
     modes = "strict"           # the planner's mode policy ("repair": fly around blocked legs)
     [mission.sim]              # the simulated world `tadreamer mission` runs in
     scenario = "red-box-2"
@@ -39,6 +39,8 @@ __all__ = ["LOOPS", "MissionConfig", "MissionFile", "load_mission_file"]
 LOOPS = ("closed", "open")
 RECALIBRATE = ("warm", "cold")
 MODES = ("strict", "repair")
+#: Keys where 0 means "off" (every other number must be > 0).
+ZERO_ALLOWED = ("plan_frames", "focus_m")
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,7 @@ class MissionConfig:
     max_iterations: int = 30
     max_robot_s: float = 300.0
     max_wall_s: float = 1800.0
-    plan_frames: int = 6
+    plan_frames: int = 0
     voxel_m: float = 0.05
     max_map_points: int = 150_000
     recalibrate: str = "warm"
@@ -68,8 +70,11 @@ class MissionConfig:
                 )
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.type in ("float", "int") and not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"mission.{f.name}: must be a number > 0, got {v!r}")
+            low = 0 if f.name in ZERO_ALLOWED else None
+            ok = isinstance(v, int | float) and math.isfinite(v) and (v >= 0 if low == 0 else v > 0)
+            if f.type in ("float", "int") and not ok:
+                what = ">= 0" if low == 0 else "> 0"
+                raise ConfigError(f"mission.{f.name}: must be a number {what}, got {v!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -310,7 +310,7 @@ def run_mission(
         imagined_world = PointCloud(
             transform_points(T_world_start, cal.apply_points(fused.points)), {}, Frame.WORLD
         )
-        recent = measured.recent(cfg.plan_frames) if cfg.loop == "closed" else measured
+        recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd)
         if result is not None and covered < len(remaining):
             notes.append(
