@@ -11,6 +11,7 @@ from tadreamer.mission.replan import (
     brake,
     contradictions,
     decision_time,
+    ground_on_map,
     join,
     remaining_waypoints,
     state_at,
@@ -116,3 +117,16 @@ def test_an_obstacle_ahead_on_new_returns_is_found_and_the_ground_is_not():
     box = np.array([[4.0, y, z] for y in np.arange(-0.3, 0.3, 0.05) for z in np.arange(0.0, 0.5, 0.05)])
     hits = contradictions(traj, np.vstack([ground, box]), 0.2, 0.25, 0.1)
     assert len(hits) and np.all(np.abs(traj.position[hits, 0] - 4.0) < 0.3)
+
+
+def test_ground_waypoints_ride_on_the_measured_floor_not_a_box_beside_it():
+    floor = _floor().points
+    box = np.array([[2.2, y, 0.5] for y in np.arange(-0.2, 0.2, 0.05)])
+    route = Waypoints.from_arrays(
+        "world", [0, 1, 2, 3], [[1, 0, 0.05], [2, 0, -0.3], [2, 0, 1.5], [20, 0, 0.0]],
+        modes=[Mode.GROUND, Mode.GROUND, Mode.AIR, Mode.GROUND],
+    )  # fmt: skip
+    moved = ground_on_map(route, np.vstack([floor, box]), ride_height=0.25)
+    assert np.allclose(moved.positions[:2, 2], 0.25)
+    assert moved.positions[2, 2] == 1.5  # flying waypoints keep their height
+    assert moved.positions[3, 2] == 0.0  # nothing measured there: unchanged

@@ -8,7 +8,8 @@
                       trajectory.json   the plan (the trajectory JSON contract), when there was one
     RUN/mission/executed.json       {"frame": "world", "samples": [{"t", "position", "mode"}]}
     RUN/mission/summary.json        the outcome, counts, timings, config
-    RUN/mission/map.ply             the measured map at the end (``world``, with its viewpoints)
+    RUN/mission/map.ply             the measured map at the end (``world``, each point's viewpoint index)
+    RUN/mission/map.json            its voxel, size, frames and the viewpoints (sensor origins, ``world``)
 
 A crash loses at most the iteration in progress.
 """
@@ -67,6 +68,17 @@ def write_result(run: Path, result: MissionResult, extra: dict[str, Any] | None 
     write_json_atomic(folder / "executed.json", executed_document(result), indent=None)
     write_json_atomic(folder / "summary.json", _clean({**result.summary(), **(extra or {})}))
     write_cloud(folder / "map.ply", result.measured.cloud())
+    m = result.measured
+    write_json_atomic(
+        folder / "map.json",
+        {
+            "frame": "world",
+            "voxel_m": m.voxel,
+            "points": len(m),
+            "frames": m.updates,
+            "viewpoints": [[float(v) for v in p] for p in m.viewpoints],
+        },
+    )
 
 
 def write_first_observation(out: Path, first: Sensing, instruction: str, camera: Intrinsics | None) -> None:

@@ -42,6 +42,7 @@ from tadreamer.mission.replan import (
     brake,
     contradictions,
     decision_time,
+    ground_on_map,
     join,
     remaining_waypoints,
     state_at,
@@ -307,6 +308,12 @@ def run_mission(
         route_world = cal.apply_waypoints(route_start).transformed(T_world_start, Frame.WORLD)
         goal, goal_mode = route_world[-1].position, route_world[-1].mode
         remaining, progress = remaining_waypoints(route_world, p_cmd, mode_cmd, progress)
+        if cfg.loop == "closed":
+            ahead_wps = ground_on_map(
+                Waypoints(remaining.frame, remaining.items[1:]), measured.points, robot.ride_height
+            )
+            remaining = Waypoints(remaining.frame, (remaining[0], *ahead_wps.items))
+            goal = remaining[-1].position  # the route's end, on the measured ground when rolling
         imagined_world = PointCloud(
             transform_points(T_world_start, cal.apply_points(fused.points)), {}, Frame.WORLD
         )

@@ -23,7 +23,16 @@ from scipy.spatial import cKDTree
 from tadreamer.frames import FloatArray, Frame
 from tadreamer.types import Mode, Trajectory, Waypoint, Waypoints
 
-__all__ = ["brake", "contradictions", "decision_time", "join", "remaining_waypoints", "state_at", "tail"]
+__all__ = [
+    "brake",
+    "contradictions",
+    "decision_time",
+    "ground_on_map",
+    "join",
+    "remaining_waypoints",
+    "state_at",
+    "tail",
+]
 
 #: Sample spacing (s) of a braking piece, as the planner samples its trajectories.
 SAMPLE_S = 0.05
@@ -53,6 +62,28 @@ def remaining_waypoints(
     rest = route.items[reached + 1 :] or route.items[-1:]
     head = Waypoint(min(route.items[reached].t, rest[0].t), p, None, mode)
     return Waypoints(Frame.WORLD, (head, *rest)), reached
+
+
+def ground_on_map(
+    route: Waypoints, points: FloatArray, ride_height: float, radius: float = 0.4, min_points: int = 10
+) -> Waypoints:
+    """``route`` with each ground waypoint's height set to the measured ground under it plus the
+    ride height (the low fifth of the map points within ``radius`` in x-y: the floor, not a box
+    beside it); waypoints with fewer than ``min_points`` map points near them keep theirs. A rolling
+    robot's height is the ground's; the imagined route's is the calibration's, off by the vertical
+    scale error (a stop 0.2 m below the floor is "inside an obstacle" to the planner)."""
+    ground = np.array([w.mode is Mode.GROUND for w in route.items])
+    if not ground.any() or len(points) == 0:
+        return route
+    P = route.positions.copy()
+    tree = cKDTree(points[:, :2])
+    near = tree.query_ball_point(P[ground, :2], radius)
+    z = P[ground, 2].copy()
+    for k, idx in enumerate(near):  # one short list per waypoint
+        if len(idx) >= min_points:
+            z[k] = float(np.percentile(points[idx, 2], 20)) + ride_height
+    P[ground, 2] = z
+    return route.with_positions(P)
 
 
 def decision_time(traj: Trajectory, horizon_m: float, horizon_s: float, settle_s: float) -> float:
