@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from tadreamer.calibration import Calibration, CalibrationOptions
 from tadreamer.errors import TadreamerError, ValidationError
@@ -61,6 +62,10 @@ __all__ = ["Decision", "Iteration", "MissionResult", "decide", "run_mission"]
 STEP_M = 0.1
 #: The share of the acceleration limit the robot brakes with at a decision point.
 BRAKE_FRACTION = 0.8
+#: The calibrated imagination fills in only this far (m, x-y) from anything measured: where the
+#: map has returns, a misaligned imagined surface would be an obstacle that is not there (on the
+#: slope it closed the path with 30 % of the blocked cells).
+IMAGINED_GAP_M = 0.3
 #: A kept command needs at least this much (s) left to execute.
 MIN_AHEAD_S = 0.1
 #: A decision point this close (s) before a take-off or landing moves past it.
@@ -314,9 +319,10 @@ def run_mission(
             )
             remaining = Waypoints(remaining.frame, (remaining[0], *ahead_wps.items))
             goal = remaining[-1].position  # the route's end, on the measured ground when rolling
-        imagined_world = PointCloud(
-            transform_points(T_world_start, cal.apply_points(fused.points)), {}, Frame.WORLD
-        )
+        imagined_pts = transform_points(T_world_start, cal.apply_points(fused.points))
+        if cfg.loop == "closed":
+            imagined_pts = unmeasured(imagined_pts, measured.points, IMAGINED_GAP_M)
+        imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd)
         if result is not None and covered < len(remaining):
@@ -448,6 +454,14 @@ def _prefix_lengths(n: int) -> list[int]:
         if k < out[-1]:
             out.append(k)
     return out
+
+
+def unmeasured(points: FloatArray, measured: FloatArray, gap: float) -> FloatArray:
+    """The ``points`` (N, 3) farther than ``gap`` (m, in x-y) from every measured point."""
+    if len(measured) == 0 or len(points) == 0:
+        return points
+    d, _ = cKDTree(measured[:, :2]).query(points[:, :2], distance_upper_bound=gap)
+    return points[~np.isfinite(d)]
 
 
 def _deceleration(robot: RobotConfig, mode: Mode) -> float:
