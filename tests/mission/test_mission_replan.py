@@ -130,3 +130,14 @@ def test_ground_waypoints_ride_on_the_measured_floor_not_a_box_beside_it():
     assert np.allclose(moved.positions[:2, 2], 0.25)
     assert moved.positions[2, 2] == 1.5  # flying waypoints keep their height
     assert moved.positions[3, 2] == 0.0  # nothing measured there: unchanged
+
+
+def test_imagined_surfaces_above_what_was_measured_are_dropped_and_fillers_kept():
+    from tadreamer.mission.loop import unmeasured
+
+    floor = _floor(0.5, 4.0).points
+    imagined = np.array([[1.0, 0.0, 0.15], [1.0, 0.0, -0.1], [0.1, 0.0, 0.02], [6.0, 0.0, 0.5]])
+    kept = unmeasured(imagined, floor, 0.3)
+    # above the measured floor: a phantom; below it, beside the measured area, or where nothing
+    # was measured: kept
+    assert kept.tolist() == imagined[1:].tolist()

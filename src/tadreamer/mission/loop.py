@@ -62,10 +62,11 @@ __all__ = ["Decision", "Iteration", "MissionResult", "decide", "run_mission"]
 STEP_M = 0.1
 #: The share of the acceleration limit the robot brakes with at a decision point.
 BRAKE_FRACTION = 0.8
-#: The calibrated imagination fills in only this far (m, x-y) from anything measured: where the
-#: map has returns, a misaligned imagined surface would be an obstacle that is not there (on the
-#: slope it closed the path with 30 % of the blocked cells).
+#: Imagined points this near (m, x-y) measured ones and above them all by more than PHANTOM_M are
+#: dropped: where the map has returns, a misaligned imagined surface above them is an obstacle
+#: that is not there (on the slope it closed the path with 30 % of the blocked cells).
 IMAGINED_GAP_M = 0.3
+PHANTOM_M = 0.05
 #: A kept command needs at least this much (s) left to execute.
 MIN_AHEAD_S = 0.1
 #: A decision point this close (s) before a take-off or landing moves past it.
@@ -457,11 +458,18 @@ def _prefix_lengths(n: int) -> list[int]:
 
 
 def unmeasured(points: FloatArray, measured: FloatArray, gap: float) -> FloatArray:
-    """The ``points`` (N, 3) farther than ``gap`` (m, in x-y) from every measured point."""
+    """The ``points`` (N, 3) that no measurement contradicts: those with no measured point within
+    ``gap`` (m, x-y), and those not above every measured point near them by more than
+    :data:`PHANTOM_M` (where the map has returns, an imagined surface above them is not there;
+    one at or below them only fills in what the sensor did not see, such as the floor just in
+    front of the robot)."""
     if len(measured) == 0 or len(points) == 0:
         return points
-    d, _ = cKDTree(measured[:, :2]).query(points[:, :2], distance_upper_bound=gap)
-    return points[~np.isfinite(d)]
+    d, idx = cKDTree(measured[:, :2]).query(points[:, :2], k=8, distance_upper_bound=gap)
+    near = np.isfinite(d)
+    z = np.where(near, measured[np.minimum(idx, len(measured) - 1), 2], -np.inf).max(axis=1)
+    phantom = near.any(axis=1) & (points[:, 2] > z + PHANTOM_M)
+    return points[~phantom]
 
 
 def _deceleration(robot: RobotConfig, mode: Mode) -> float:
