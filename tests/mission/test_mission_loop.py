@@ -15,6 +15,7 @@ import pytest
 from tadreamer.experiments.mission_bench import simulated_mission
 from tadreamer.mission import MissionConfig
 from tadreamer.mission.replan import state_at
+from tadreamer.sim.world import dynamic_variant
 from tadreamer.types import Mode
 
 pytestmark = pytest.mark.slow
@@ -52,9 +53,15 @@ def test_every_replan_continues_the_command_being_executed(red_box_2):
 
 
 def test_a_box_put_on_the_route_is_found_on_the_new_map_and_avoided():
+    ((at, box),) = dynamic_variant("red-box-1+box")[1]
     result, checks, _ = simulated_mission("red-box-1+box", 0, MissionConfig(loop="closed"))
     assert checks["collision_free"]
-    assert any(it.stopped_by == "new geometry on the plan ahead" for it in result.iterations)
+    on_box = box.signed_distance(result.measured.points) < 0.05
+    assert on_box.sum() >= 20  # the box is on the grown map
+    replanned = [it for it in result.iterations if it.t > at and it.plan is not None]
+    assert replanned  # and the loop planned again after it arrived
+    ahead = replanned[0].plan.trajectory.position
+    assert box.signed_distance(ahead).min() >= 0.2  # around it, with the body's radius
     _, open_checks, _ = simulated_mission("red-box-1+box", 0, MissionConfig(loop="open"))
     assert not open_checks["collision_free"]  # the one-shot plan drives into it
 

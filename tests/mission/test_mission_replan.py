@@ -127,9 +127,12 @@ def test_ground_waypoints_ride_on_the_measured_floor_not_a_box_beside_it():
         modes=[Mode.GROUND, Mode.GROUND, Mode.AIR, Mode.GROUND],
     )  # fmt: skip
     moved = ground_on_map(route, np.vstack([floor, box]), ride_height=0.25)
+    lifted = route.with_positions(route.positions + np.array([0, 0, 1.0]))
+    high = ground_on_map(lifted, floor, ride_height=0.25)
+    assert high.positions[3, 2] == 1.0  # above it: kept
     assert np.allclose(moved.positions[:2, 2], 0.25)
     assert moved.positions[2, 2] == 1.5  # flying waypoints keep their height
-    assert moved.positions[3, 2] == 0.0  # nothing measured there: unchanged
+    assert moved.positions[3, 2] == 0.25  # nothing measured there: not below the last floor
 
 
 def test_imagined_surfaces_above_what_was_measured_are_dropped_and_fillers_kept():

@@ -277,6 +277,7 @@ def run_mission(
     map_s = 0.0  # wall time of the map updates since the last iteration
     while True:
         t_iter = time.perf_counter()
+        t_begin = float(state.t)
         # 1. re-calibrate, move the route, plan from the commanded state
         stopping: Trajectory | None = None
         if command is None:
@@ -363,7 +364,7 @@ def run_mission(
         seconds["iteration_s"] = seconds["map_update_s"] + seconds["calibrate_s"] + seconds["plan_s"]
         record = Iteration(
             len(iterations),
-            float(state.t),
+            t_begin,
             np.asarray(p_cmd, dtype=np.float64),
             mode_cmd,
             update,

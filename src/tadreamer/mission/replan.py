@@ -69,7 +69,9 @@ def ground_on_map(
 ) -> Waypoints:
     """``route`` with each ground waypoint's height set to the measured ground under it plus the
     ride height (the low fifth of the map points within ``radius`` in x-y: the floor, not a box
-    beside it); waypoints with fewer than ``min_points`` map points near them keep theirs. A rolling
+    beside it); a waypoint with fewer than ``min_points`` map points near it keeps its height, but
+    not below the last measured ground before it (red-box-1's calibrated route dipped 0.4 m behind
+    the box, where the floor was not seen yet). A rolling
     robot's height is the ground's; the imagined route's is the calibration's, off by the vertical
     scale error (a stop 0.2 m below the floor is "inside an obstacle" to the planner)."""
     ground = np.array([w.mode is Mode.GROUND for w in route.items])
@@ -79,9 +81,12 @@ def ground_on_map(
     tree = cKDTree(points[:, :2])
     near = tree.query_ball_point(P[ground, :2], radius)
     z = P[ground, 2].copy()
+    last: float | None = None
     for k, idx in enumerate(near):  # one short list per waypoint
         if len(idx) >= min_points:
-            z[k] = float(np.percentile(points[idx, 2], 20)) + ride_height
+            z[k] = last = float(np.percentile(points[idx, 2], 20)) + ride_height
+        elif last is not None:  # beyond what was measured: not below the last measured ground
+            z[k] = max(z[k], last)
     P[ground, 2] = z
     return route.with_positions(P)
 
