@@ -13,8 +13,8 @@ the run config's unified schema takes it over::
     max_robot_s = 300.0
     max_wall_s = 1800.0
     plan_frames = 0            # the planner's map: the voxels seen in the last this many frames (0: all)
-    voxel_m = 0.05             # the measured map's voxel and its bound
-    max_map_points = 150000
+    voxel_m = 0.01             # the measured map's voxel and its bound
+    max_map_points = 300000
     recalibrate = "warm"       # or "cold": every re-calibration from scratch
     focus_m = 4.0              # a warm re-calibration fits the points this near the route ahead (0: all)
     modes = "strict"           # the planner's mode policy ("repair": fly around blocked legs)
@@ -56,8 +56,8 @@ class MissionConfig:
     max_robot_s: float = 300.0
     max_wall_s: float = 1800.0
     plan_frames: int = 0
-    voxel_m: float = 0.05
-    max_map_points: int = 150_000
+    voxel_m: float = 0.01
+    max_map_points: int = 300_000
     recalibrate: str = "warm"
     focus_m: float = 4.0
     modes: str = "strict"

@@ -67,6 +67,9 @@ BRAKE_FRACTION = 0.8
 #: that is not there (on the slope it closed the path with 30 % of the blocked cells).
 IMAGINED_GAP_M = 0.3
 PHANTOM_M = 0.05
+#: … except within this distance (m, x-y) of the robot: a forward-looking ToF does not see the
+#: floor just in front of it, and the imagined floor there is what joins the robot to the map.
+BLIND_ZONE_M = 1.0
 #: A kept command needs at least this much (s) left to execute.
 MIN_AHEAD_S = 0.1
 #: A decision point this close (s) before a take-off or landing moves past it.
@@ -322,8 +325,14 @@ def run_mission(
             remaining = Waypoints(remaining.frame, (remaining[0], *ahead_wps.items))
             goal = remaining[-1].position  # the route's end, on the measured ground when rolling
         imagined_pts = transform_points(T_world_start, cal.apply_points(fused.points))
-        if cfg.loop == "closed":
-            imagined_pts = unmeasured(imagined_pts, measured.points, IMAGINED_GAP_M)
+        if cfg.loop == "closed":  # (not near the robot: the ToF's blind zone in front of it)
+            near_robot = np.hypot(*(imagined_pts[:, :2] - np.asarray(p_cmd)[:2]).T) < BLIND_ZONE_M
+            imagined_pts = np.vstack(
+                [
+                    imagined_pts[near_robot],
+                    unmeasured(imagined_pts[~near_robot], measured.points, IMAGINED_GAP_M),
+                ]
+            )
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd)
@@ -431,6 +440,7 @@ def _plan(
     many of the waypoints it covers."""
     n = len(waypoints)
     first_error: str | None = None
+    tried: list[str] = []
     for count in _prefix_lengths(n) if cfg.loop == "closed" else [n]:
         wps = Waypoints(waypoints.frame, waypoints.items[:count])
         try:
@@ -445,7 +455,8 @@ def _plan(
             return plan(world_map, wps, robot, modes=cfg.modes), first_error, count
         except TadreamerError as exc:
             first_error = first_error or str(exc)
-    return None, first_error, 0
+            tried.append(f"{count - 1} waypoints ahead: {exc}")
+    return None, first_error + ("; shorter: " + " | ".join(tried[1:]) if len(tried) > 1 else ""), 0
 
 
 def _prefix_lengths(n: int) -> list[int]:
