@@ -98,3 +98,16 @@ def test_the_rules_catch_a_violation(tmp_path):
     bad = tmp_path / "bad.py"
     bad.write_text("def f():\n    from tadreamer.sim.scenarios import get_scenario\n")
     assert "tadreamer.sim.scenarios" in _imports(bad)
+
+
+def test_the_mission_loop_never_imports_the_simulator():
+    """The loop talks to a World Protocol; which world it is (sim, a bag, a robot) is not its business."""
+    offenders = [
+        f"{module} imports {name}"
+        for module, path in SOURCES.items()
+        if _top(module) == "mission"
+        for name in _known(_imports(path))
+        if _top(name) in ("sim", "experiments", "cli", "pipeline")
+    ]
+    assert "tadreamer.mission.loop" in SOURCES
+    assert not offenders, offenders
