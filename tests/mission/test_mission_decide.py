@@ -61,3 +61,10 @@ def test_the_open_loop_stops_at_the_end_of_its_one_plan():
     d = _decide(finished=True, config=MissionConfig(loop="open"))
     assert d.action == "stop" and "from the goal" in d.reason
     assert _decide(finished=True).action == "continue"  # the closed loop replans instead
+
+
+def test_a_plan_that_ends_where_the_last_one_did_stops_the_loop():
+    d = _decide(finished=True, stalled=True)
+    assert d.action == "stop" and "get no closer" in d.reason
+    assert _decide(finished=True, stalled=False).action == "continue"
+    assert _decide(finished=True, stalled=True, goal_offset=AT_GOAL).action == "reached"

@@ -69,7 +69,7 @@ CELL_FIELDS = (
 
 @dataclass(frozen=True)
 class MissionBenchOptions:
-    """What every cell runs with: the goal tolerance (judge and loop), the mission's settings as
+    """What every cell runs with: the judge's goal tolerance, the mission's settings as
     ``[mission]`` keys (``mission``), and where to keep each cell's run folder (None: nowhere)."""
 
     goal_tolerance_m: float = 0.5
@@ -91,11 +91,11 @@ def run_cell(
         raise ValidationError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
     opts = options or MissionBenchOptions()
     started = time.perf_counter()
-    config = MissionConfig.from_dict(
-        {**dict(opts.mission), "loop": loop, "goal_tolerance_m": opts.goal_tolerance_m}
-    )
+    config = MissionConfig.from_dict({**dict(opts.mission), "loop": loop})
     run = Path(opts.keep) / f"{scenario}-seed{seed}-{loop}" if opts.keep else None
-    result, checks, goal_error = simulated_mission(scenario, seed, config, run)
+    result, checks, goal_error = simulated_mission(
+        scenario, seed, config, run, tolerance=opts.goal_tolerance_m
+    )
     secs = result.iteration_seconds()
     return {
         "scenario": scenario,
@@ -119,9 +119,11 @@ def simulated_mission(
     config: Any,
     run: Path | None = None,
     on_iteration: Callable[[Any], None] | None = None,
+    tolerance: float = 0.5,
 ) -> tuple[Any, dict[str, bool], float]:
     """The mission ``config`` in ``scenario``'s simulated world from ``seed``: the result, the
-    judge's checks and the goal error (m). With ``run``, its files go there as the mission goes
+    judge's checks (``tolerance``: the judge's, 0.5 m as the issue's; the loop aims at its own
+    ``goal_tolerance_m``) and the goal error (m). With ``run``, its files go there as the mission goes
     (``observation/``, ``mission/``; plus ``mission/truth.json``, the true path, ``source: sim``)."""
     from tadreamer.io.atomic import write_json_atomic
     from tadreamer.mission import run_mission
@@ -153,7 +155,7 @@ def simulated_mission(
         run.mkdir(parents=True, exist_ok=True)
     world.observe = observe_first  # type: ignore[method-assign]
     result = run_mission(world, imaginer, sc.instruction, robot_for(sc), config, on_iteration=record)
-    checks, goal_error = judge(world, config.goal_tolerance_m)
+    checks, goal_error = judge(world, tolerance)
     if run is not None:
         truth = world.truth()
         verdict = {**checks, "success": all(checks.values()), "goal_error_m": goal_error}

@@ -70,6 +70,8 @@ PHANTOM_M = 0.05
 #: … except within this distance (m, x-y) of the robot: a forward-looking ToF does not see the
 #: floor just in front of it, and the imagined floor there is what joins the robot to the map.
 BLIND_ZONE_M = 1.0
+#: Two commands run to their ends this close (m) to each other: replanning gets no closer.
+STALL_M = 0.05
 #: A kept command needs at least this much (s) left to execute.
 MIN_AHEAD_S = 0.1
 #: A decision point this close (s) before a take-off or landing moves past it.
@@ -96,11 +98,13 @@ def decide(
     wall_s: float,
     config: MissionConfig,
     no_plan: str | None = None,
+    stalled: bool = False,
 ) -> Decision:
     """The loop's next step from its state (a pure function, so every branch is testable):
     a collision stops; the end of the command within ``tolerance`` of the goal (horizontally and
-    vertically) in the expected mode is the goal reached; no plan, or the iteration, robot-time or
-    wall-time limit stops; else another iteration."""
+    vertically) in the expected mode is the goal reached; the end of a command where the last one
+    ended too (``stalled``: replanning gets no closer) stops; no plan, or the iteration, robot-time
+    or wall-time limit stops; else another iteration."""
     if collision:
         return Decision("stop", "collision")
     off_xy, off_z = float(np.hypot(goal_offset[0], goal_offset[1])), abs(float(goal_offset[2]))
@@ -111,6 +115,10 @@ def decide(
             return Decision("stop", "the plan ended at the goal in the wrong mode")
     if no_plan is not None:
         return Decision("stop", f"no plan: {no_plan}")
+    if finished and stalled:
+        return Decision(
+            "stop", f"the plans end {off_xy:.2f} m (Δz {off_z:.2f} m) from the goal and get no closer"
+        )
     if config.loop == "open" and finished:
         return Decision("stop", f"the plan ended {off_xy:.2f} m (Δz {off_z:.2f} m) from the goal")
     if iterations >= config.max_iterations:
@@ -278,6 +286,7 @@ def run_mission(
     collision = False
     state = first.state
     map_s = 0.0  # wall time of the map updates since the last iteration
+    last_end: FloatArray | None = None  # where the last command that was run to its end ended
     while True:
         t_iter = time.perf_counter()
         t_begin = float(state.t)
@@ -393,6 +402,11 @@ def run_mission(
             on_iteration(record)
         # 3. what next
         finished = command is not None and done_on_command >= float(command.t[-1]) - 1e-6
+        stalled = False
+        if finished and command is not None:
+            end = command.position[-1]
+            stalled = last_end is not None and float(np.linalg.norm(end - last_end)) < STALL_M
+            last_end = end
         robot_s = float(state.t)
         decision = decide(
             finished=finished,
@@ -405,6 +419,7 @@ def run_mission(
             wall_s=time.perf_counter() - started,
             config=cfg,
             no_plan=no_plan,
+            stalled=stalled,
         )
         if decision.action != "continue" or cfg.loop == "open":
             if decision.action == "continue":
