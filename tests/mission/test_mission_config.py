@@ -10,7 +10,7 @@ from tadreamer.mission import MissionConfig, load_mission_file
 
 def test_defaults_and_a_round_trip():
     cfg = MissionConfig()
-    assert cfg.loop == "closed" and cfg.goal_tolerance_m == 0.25 and cfg.recalibrate == "warm"
+    assert cfg.loop == "closed" and cfg.goal_tolerance_m == 0.5 and cfg.recalibrate == "warm"
     assert MissionConfig.from_dict(cfg.to_dict()) == cfg
 
 

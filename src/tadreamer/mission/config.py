@@ -8,7 +8,7 @@ the run config's unified schema takes it over::
     horizon_m = 2.0            # replan after this much path …
     horizon_s = 6.0            # … or this much time, whichever comes first
     check_s = 1.0              # observe this often while executing (new geometry can stop early)
-    goal_tolerance_m = 0.25    # the goal is reached this close (horizontally and vertically)
+    goal_tolerance_m = 0.5     # the goal is reached this close (horizontally and vertically)
     max_iterations = 30        # stop conditions
     max_robot_s = 300.0
     max_wall_s = 1800.0
@@ -51,7 +51,7 @@ class MissionConfig:
     horizon_m: float = 2.0
     horizon_s: float = 6.0
     check_s: float = 1.0
-    goal_tolerance_m: float = 0.25
+    goal_tolerance_m: float = 0.5
     max_iterations: int = 30
     max_robot_s: float = 300.0
     max_wall_s: float = 1800.0
