@@ -287,6 +287,7 @@ def run_mission(
     state = first.state
     map_s = 0.0  # wall time of the map updates since the last iteration
     last_end: FloatArray | None = None  # where the last command that was run to its end ended
+    whole_route = False  # whether the command being executed plans the whole rest of the route
     while True:
         t_iter = time.perf_counter()
         t_begin = float(state.t)
@@ -345,6 +346,8 @@ def run_mission(
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd)
+        if result is not None:
+            whole_route = covered == len(remaining)
         if result is not None and covered < len(remaining):
             notes.append(
                 f"planned {covered - 1} of the {len(remaining) - 1} waypoints ahead "
@@ -403,7 +406,7 @@ def run_mission(
         # 3. what next
         finished = command is not None and done_on_command >= float(command.t[-1]) - 1e-6
         stalled = False
-        if finished and command is not None:
+        if finished and command is not None and whole_route:  # partial plans end short by design
             end = command.position[-1]
             stalled = last_end is not None and float(np.linalg.norm(end - last_end)) < STALL_M
             last_end = end
