@@ -5,12 +5,16 @@ The robot has a true state (known only here) and an odometry estimate (what it r
 - **Tracking** (``execute``): the controller follows the commanded trajectory in the robot's
   estimated frame with a bounded error: on the ground a lateral offset of at most
   ``lateral_error_m`` across the heading while the body follows the true terrain (its height is
-  the ground's plus the ride height); in the air a position offset of at most ``air_error_m``.
+  the ground's plus the ride height); in the air a position offset of at most ``air_error_m``,
+  its vertical part fading out over the last metre above the ride height (near the ground the
+  altitude comes from a downward rangefinder: at 5 cm too low, a landing at the ride height put
+  the 0.2 m body on the ground, which the judge counts as a crash).
   Each take-off and landing holds the robot for ``takeoff_s`` / ``landing_s`` more (spool-up,
   touch-down).
 - **Odometry**: every step's motion is integrated with noise growing with the step's length
-  (``OdometryConfig``: position σ per metre, yaw σ per metre), so the estimate drifts from the
-  truth as the robot moves; the true motion is the one that makes the estimate follow the command.
+  (``OdometryConfig``: horizontal position σ per metre, yaw σ per metre; the height is measured,
+  not integrated), so the estimate drifts from the truth as the robot moves; the true motion is
+  the one that makes the estimate follow the command.
 - **Sensing** (``observe``): the ToF frame is rendered from the true sensor pose
   (:func:`tadreamer.sim.tof.measure`) and given in the sensor's frame with the *estimated* pose;
   an RGB frame is rendered from the same true pose.
@@ -218,6 +222,10 @@ class SimWorld:
         lateral = cfg.lateral_error_m * np.sin(w * t + ph[0])
         across = np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], axis=1)
         air = cfg.air_error_m / math.sqrt(3) * np.stack([np.sin(w * t + ph[k + 1]) for k in range(3)], axis=1)
+        # near the ground the altitude comes from the downward rangefinder: the vertical error
+        # fades out over the last metre above the ride height (a landing touches down level)
+        floor = self.scenario.scene.ground_height(p[:, 0], p[:, 1]) + self.scenario.camera_height
+        air[:, 2] *= np.clip(np.nan_to_num(p[:, 2] - floor, nan=1.0, neginf=1.0), 0.0, 1.0)
         err = np.where(ground[:, None], lateral[:, None] * across, air)
         return err * (1.0 - np.exp(-t / cfg.error_period_s))[:, None]  # none at the start
 
@@ -232,6 +240,7 @@ class SimWorld:
         noise = rng.standard_normal((len(d_est), 4))
         dtheta = math.radians(cfg.yaw_noise_deg_per_m) * length * noise[:, 3]
         theta = self._yaw_est - self._yaw_true + np.concatenate([[0.0], np.cumsum(dtheta)])  # est − true yaw
+        noise[:, 2] = 0.0  # height is measured (rangefinder, barometer), not integrated
         dp = d_est - cfg.translation_noise_per_m * length[:, None] * noise[:, :3]
         c, s = np.cos(-theta[:-1]), np.sin(-theta[:-1])
         d_true = np.stack([c * dp[:, 0] - s * dp[:, 1], s * dp[:, 0] + c * dp[:, 1], dp[:, 2]], axis=1)
