@@ -70,9 +70,29 @@ def test_a_replan_joins_the_executing_trajectory_without_a_jump(old_and_new):
 
 
 def test_no_braking_is_needed_when_the_robot_is_at_rest(old_and_new):
-    old, _, new = old_and_new
+    old, _, _ = old_and_new
     stopping = brake(old, float(old.t[-1]), 0.8)
-    assert len(stopping) == 1 and join(stopping, new) is new
+    assert len(stopping) == 1
+    from_here = _ground_plan([stopping.position[-1], [6.0, 1.5, 0.25]])
+    assert np.allclose(from_here.position[0], stopping.position[-1])
+    assert join(stopping, from_here) is from_here
+
+
+def test_a_plan_that_starts_a_little_elsewhere_is_reached_by_a_connector(old_and_new):
+    old, _, new = old_and_new
+    stopping = brake(old, float(old.t[-1]), 0.8)  # at rest at the old plan's end
+    gap = np.linalg.norm(new.position[0] - stopping.position[-1])
+    assert gap > 0.5
+    joined = join(stopping, new, speed=0.3)
+    assert np.allclose(joined.position[0], stopping.position[-1]) and np.allclose(joined.velocity[0], 0)
+    dt = np.diff(joined.t)[:, None]
+    drift = np.diff(joined.position, axis=0) - 0.5 * (joined.velocity[1:] + joined.velocity[:-1]) * dt
+    assert np.abs(drift).max() < 0.005  # no jump: it moves there
+    assert (
+        np.linalg.norm(joined.velocity, axis=1).max()
+        <= max(0.3, np.linalg.norm(new.velocity, axis=1).max()) + 1e-9
+    )
+    assert np.allclose(joined.position[-1], new.position[-1])
 
 
 def test_progress_along_the_route_never_goes_back():

@@ -359,6 +359,7 @@ def run_mission(
         no_plan: str | None = None
         if result is not None:
             command = result.trajectory if stopping is None else join(stopping, result.trajectory)
+            # (a connector joins the stop to where the planner moved its start, a few cm away)
             braking = 0.0 if stopping is None else float(stopping.t[-1])
             done_on_command = 0.0
         elif command is not None and _free_ahead(command, done_on_command, measured, robot):

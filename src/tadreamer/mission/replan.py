@@ -198,20 +198,51 @@ def _single(p: FloatArray, yaw: float, mode: Mode) -> Trajectory:
     return Trajectory(np.zeros(1), p[None, :], z, z, np.array([yaw]), (mode,), (None,))
 
 
-def join(stopping: Trajectory, new: Trajectory) -> Trajectory:
-    """``stopping`` (ending at rest) followed by ``new`` (starting at rest where it ends)."""
+def connector(start: FloatArray, end: FloatArray, yaw: float, mode: Mode, speed: float) -> Trajectory:
+    """A straight rest-to-rest move from ``start`` to ``end`` (quintic time scaling, peak speed at
+    most ``speed``), time from 0: where the planner put its start a few centimetres from where the
+    robot is (the start moved onto the terrain or into free space), the robot gets there first."""
+    d = np.asarray(end, dtype=np.float64) - np.asarray(start, dtype=np.float64)
+    length = float(np.linalg.norm(d))
+    duration = max(2 * SAMPLE_S, 1.875 * length / speed)
+    tau = np.unique(np.concatenate([np.arange(0.0, duration, SAMPLE_S), [duration]]))
+    u = tau / duration
+    s = u**3 * (10 - 15 * u + 6 * u**2)
+    ds = 30 * u**2 * (1 - u) ** 2 / duration
+    dds = 60 * u * (1 - u) * (1 - 2 * u) / duration**2
+    pos = np.asarray(start) + s[:, None] * d
+    n = len(tau)
+    return Trajectory(tau, pos, ds[:, None] * d, dds[:, None] * d, np.full(n, yaw), (mode,) * n, (None,) * n)
+
+
+def join(stopping: Trajectory, new: Trajectory, speed: float = 0.3) -> Trajectory:
+    """``stopping`` (ending at rest) followed by ``new`` (starting at rest), through a
+    :func:`connector` at ``speed`` when ``new`` starts elsewhere than ``stopping`` ends."""
+    gap = float(np.linalg.norm(new.position[0] - stopping.position[-1]))
+    if gap > 1e-6:
+        link = connector(
+            stopping.position[-1], new.position[0], float(stopping.yaw[-1]), stopping.modes[-1], speed
+        )
+        stopping = _concat(stopping, link)
     if len(stopping) < 2:
         return new
-    offset = float(stopping.t[-1])
-    later = new.t + offset > offset + 1e-9
+    return _concat(stopping, new)
+
+
+def _concat(first: Trajectory, second: Trajectory) -> Trajectory:
+    """``first`` then ``second`` (whose first sample is where ``first`` ends), on one time axis."""
+    if len(first) < 2:
+        return second
+    offset = float(first.t[-1])
+    later = second.t + offset > offset + 1e-9
     return Trajectory(
-        np.concatenate([stopping.t, new.t[later] + offset]),
-        np.vstack([stopping.position, new.position[later]]),
-        np.vstack([stopping.velocity, new.velocity[later]]),
-        np.vstack([stopping.acceleration, new.acceleration[later]]),
-        np.concatenate([stopping.yaw, new.yaw[later]]),
-        (*stopping.modes, *(m for m, k in zip(new.modes, later, strict=True) if k)),
-        (*stopping.events, *(e for e, k in zip(new.events, later, strict=True) if k)),
+        np.concatenate([first.t, second.t[later] + offset]),
+        np.vstack([first.position, second.position[later]]),
+        np.vstack([first.velocity, second.velocity[later]]),
+        np.vstack([first.acceleration, second.acceleration[later]]),
+        np.concatenate([first.yaw, second.yaw[later]]),
+        (*first.modes, *(m for m, k in zip(second.modes, later, strict=True) if k)),
+        (*first.events, *(e for e, k in zip(second.events, later, strict=True) if k)),
     )
 
 
