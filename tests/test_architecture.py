@@ -16,7 +16,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "tadreamer"
 
 #: Modules every layer may import.
 CORE = {"tadreamer", "tadreamer._deps", "tadreamer.errors", "tadreamer.frames", "tadreamer.types",
-        "tadreamer.rays", "tadreamer.scaled_transform", "tadreamer.calibration_record"}  # fmt: skip
+        "tadreamer.rays", "tadreamer.scaled_transform", "tadreamer.calibration_record",
+        "tadreamer.robot_state"}  # fmt: skip
 #: Stage packages: what the pipeline chains. None of them may see the simulator or the experiments.
 STAGES = ("calibration", "planning", "imagine", "reconstruct", "report")
 FORBIDDEN_FOR_STAGES = ("sim", "experiments", "cli", "pipeline", "backends")
@@ -164,3 +165,16 @@ def test_the_text_rule_catches_a_regex_on_a_message(tmp_path):
     bad = tmp_path / "bad.py"
     bad.write_text("import re\ndef axis(w):\n    return re.search('the ([xyz]) scale', w.message)\n")
     assert len(_parses_text(bad)) == 3
+
+
+def test_the_mission_loop_never_imports_the_simulator():
+    """The loop talks to a World Protocol; which world it is (sim, a bag, a robot) is not its business."""
+    offenders = [
+        f"{module} imports {name}"
+        for module, path in SOURCES.items()
+        if _top(module) == "mission"
+        for name in _known(_imports(path))
+        if _top(name) in ("sim", "experiments", "cli", "pipeline")
+    ]
+    assert "tadreamer.mission.loop" in SOURCES
+    assert not offenders, offenders
