@@ -109,7 +109,10 @@ class Estimator(Protocol):
     ``planes``: the pairs' range term, when they carry one; an estimator that does not model it
     ignores it (the ICP loop only adds it to runs whose estimator does)."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """What the estimator fits, for the calibration record (read-only: estimators are frozen)."""
+        ...
 
     @property
     def bounds(self) -> tuple[FloatArray, FloatArray]:

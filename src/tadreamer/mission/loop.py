@@ -475,7 +475,7 @@ def _plan(
         except TadreamerError as exc:
             first_error = first_error or str(exc)
             tried.append(f"{count - 1} waypoints ahead: {exc}")
-    return None, first_error + ("; shorter: " + " | ".join(tried[1:]) if len(tried) > 1 else ""), 0
+    return None, (first_error or "") + ("; shorter: " + " | ".join(tried[1:]) if len(tried) > 1 else ""), 0
 
 
 def _prefix_lengths(n: int) -> list[int]:
@@ -500,7 +500,7 @@ def unmeasured(points: FloatArray, measured: FloatArray, gap: float) -> FloatArr
     near = np.isfinite(d)
     z = np.where(near, measured[np.minimum(idx, len(measured) - 1), 2], -np.inf).max(axis=1)
     phantom = near.any(axis=1) & (points[:, 2] > z + PHANTOM_M)
-    return points[~phantom]
+    return np.asarray(points[~phantom], dtype=np.float64)
 
 
 def _deceleration(robot: RobotConfig, mode: Mode) -> float:

@@ -39,7 +39,7 @@ from tadreamer.frames import M_START_CAM, FloatArray, Frame, invert_transform, t
 from tadreamer.robot_state import Execution, Imagination, RobotState, Sensing
 from tadreamer.sim.camera import CameraConfig, body_pose, camera_pose
 from tadreamer.sim.odometry import OdometryConfig
-from tadreamer.sim.render import render, to_uint8
+from tadreamer.sim.render import render
 from tadreamer.sim.route import densify
 from tadreamer.sim.scenarios import Scenario, get_scenario
 from tadreamer.sim.scene import Box, Cylinder, Primitive, Scene
@@ -158,7 +158,7 @@ class SimWorld:
         image = None
         if self.config.rgb:
             view = render(self.scene, self.config.camera.intrinsics, T_true)
-            image = to_uint8(view.rgb)
+            image = view.rgb
         T_est = body_pose(self._est, self._yaw_est)
         T_body_sensor = np.eye(4)
         T_body_sensor[:3, :3] = M_START_CAM  # the ToF looks along the body's x axis, as the camera
@@ -206,7 +206,7 @@ class SimWorld:
 
     @property
     def true_position(self) -> FloatArray:
-        return self._true.copy()
+        return np.array(self._true, dtype=np.float64)
 
     # ------------------------------------------------------------------ internals
 
@@ -227,7 +227,8 @@ class SimWorld:
         floor = self.scenario.scene.ground_height(p[:, 0], p[:, 1]) + self.scenario.camera_height
         air[:, 2] *= np.clip(np.nan_to_num(p[:, 2] - floor, nan=1.0, neginf=1.0), 0.0, 1.0)
         err = np.where(ground[:, None], lateral[:, None] * across, air)
-        return err * (1.0 - np.exp(-t / cfg.error_period_s))[:, None]  # none at the start
+        faded = err * (1.0 - np.exp(-t / cfg.error_period_s))[:, None]  # none at the start
+        return np.asarray(faded, dtype=np.float64)
 
     def _true_motion(
         self, est: FloatArray, yaw: FloatArray, modes: list[Mode]
@@ -256,7 +257,7 @@ class SimWorld:
         the flying height are the tracked command."""
         out = est.copy()
         out[1:, 2] = self._est[2] + np.cumsum(np.diff(true[:, 2]))
-        return out
+        return np.asarray(out, dtype=np.float64)
 
     def _clearance(self, t: FloatArray, true: FloatArray) -> FloatArray:
         """Distance of each sample to the obstacles of the world at its time."""
