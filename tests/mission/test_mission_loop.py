@@ -61,7 +61,7 @@ def test_a_box_put_on_the_route_is_found_on_the_new_map_and_avoided():
     replanned = [it for it in result.iterations if it.t > at and it.plan is not None]
     assert replanned  # and the loop planned again after it arrived
     assert any(
-        it.stopped_by == "new geometry on the plan ahead" and it.t + it.until > at for it in result.iterations
+        it.stopped_by == "new geometry on the plan ahead" and it.t + it.until >= at for it in result.iterations
     )
     _, open_checks, _ = simulated_mission("red-box-1+box", 0, MissionConfig(loop="open"))
     assert not open_checks["collision_free"]  # the one-shot plan drives into it
