@@ -49,8 +49,8 @@ def test_linear_distortion_is_recovered_exactly_without_noise(small_imagination)
 def test_focal_error_drift_and_depth_warp_are_recovered_exactly_without_noise(small_imagination):
     d = Distortion(
         scale=np.array([1.2, 1.1, 0.9]), rotation=R_ERR, focal_error=1.17, focal_drift=0.08,
-        focal_tracking=0.5, depth_gamma=0.9, depth_reference=2.0,
-    )  # fmt: skip
+        focal_tracking=0.5, depth_gamma=0.9, depth_reference=2.0, route="independent",
+    )  # fmt: skip  # route on A alone: every frame undoes to A·p (the tie: test_sim_imagination)
     im = simulate_candidate(get_scenario("kfc"), seed=1, distortion=d, config=small_imagination)
     rec = im.reconstruction
     f_true = small_imagination.camera.intrinsics.fx

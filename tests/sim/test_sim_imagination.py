@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,8 +11,8 @@ import pytest
 from tadreamer.errors import ValidationError
 from tadreamer.frames import Frame
 from tadreamer.io.video import probe_video
-from tadreamer.reconstruct import reconstruction_waypoints
-from tadreamer.sim.distortion import Distortion, DistortionConfig
+from tadreamer.reconstruct import fuse_reconstruction, reconstruction_waypoints
+from tadreamer.sim.distortion import Distortion, DistortionConfig, distortion_preset, fit_linear_map
 from tadreamer.sim.imagination import Failure, ImaginationConfig, simulate_candidate
 from tadreamer.sim.scenarios import get_scenario
 from tadreamer.sim.scene import Label
@@ -125,3 +126,44 @@ def test_config_round_trips_and_rejects_unknown_fields(small_imagination):
     assert ImaginationConfig.from_dict({}) == ImaginationConfig()
     with pytest.raises(ValidationError, match="unknown fields: zoom"):
         ImaginationConfig.from_dict({"zoom": 2.0})
+
+
+def _linear_with_route(route: str) -> Distortion:
+    """The invertible error (scale, tilt, focal error; γ = 1, no noise) with the given route model."""
+    scenario = get_scenario("grassland")
+    drawn = Distortion.sample(
+        distortion_preset("linear"), scenario.scene, np.random.default_rng(3), scenario.T_world_start
+    )
+    return replace(drawn, route=route)
+
+
+def test_the_tied_route_shares_the_depth_linear_error(small_imagination):
+    """Issue 21, decision 2: the route gets the same linear error as frame 0's depth (the focal
+    error's lateral and vertical factor included), so the map that fits the depth fits the route."""
+    scenario = get_scenario("grassland")
+    dist = _linear_with_route("tied")
+    assert abs(dist.focal_error - 1.0) > 0.05  # a FoV error the depth has and A does not
+    im = simulate_candidate(scenario, seed=1, distortion=dist, config=small_imagination)
+    full = fuse_reconstruction(im.reconstruction, stride=1)
+    truth0 = im.true_points[0].reshape(-1, 3)
+    seen = np.isfinite(truth0).all(axis=1)
+    depth_map, _ = fit_linear_map(truth0[seen], full.points[full.attributes["frame"] == 0])
+    np.testing.assert_allclose(im.route_linear, depth_map, atol=1e-6)  # float32 depth
+    centres = reconstruction_waypoints(im.reconstruction, im.timeline).positions
+    np.testing.assert_allclose(centres, im.T_start_cam_true[:, :3, 3] @ im.route_linear.T, atol=1e-9)
+    # the default draws the tied model; the preset keeps the route on A alone
+    assert DistortionConfig().route == "tied" and distortion_preset("independent").route == "independent"
+    untied = simulate_candidate(scenario, seed=1, distortion=_linear_with_route("independent"),
+                                config=small_imagination)  # fmt: skip
+    np.testing.assert_allclose(untied.route_linear, dist.linear, atol=1e-12)
+    assert np.abs(untied.route_linear - depth_map).max() > 0.05
+
+
+def test_the_tied_route_takes_the_warp_factor_at_the_median_depth():
+    dist = replace(Distortion(scale=[1.2, 1.1, 0.9]), focal_error=1.25, depth_gamma=0.9, depth_reference=2.0)
+    g = (8.0 / 2.0) ** (0.9 - 1.0)
+    np.testing.assert_allclose(dist.route_factor(8.0), [g, g / 1.25, g / 1.25])
+    np.testing.assert_allclose(dist.route_factor(float("nan")), [1.0, 0.8, 0.8])
+    np.testing.assert_allclose(replace(dist, route="independent").route_factor(8.0), 1.0)
+    with pytest.raises(ValidationError, match="route"):
+        DistortionConfig(route="loose")

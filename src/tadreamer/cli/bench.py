@@ -42,8 +42,10 @@ def calibration_command(
         typer.Option(
             "--distortion",
             help="Imagination error preset: 'default' (realistic: scale, tilt, FoV error, zoom creep, depth "
-            "warp, noise, hallucinated or vanished objects), 'paper' (the default with a depth scale several "
-            "times off, like the paper's raw DA3), 'linear' (only the invertible part), 'none'.",
+            "warp, noise, hallucinated or vanished objects; the route shares the depth's linear error), "
+            "'independent' (the default with the route on the world's linear map alone, the model before "
+            "issue 21), 'paper' (the default with a depth scale several times off, like the paper's raw "
+            "DA3), 'linear' (only the invertible part), 'none'.",
         ),
     ] = "default",
     seed: Annotated[

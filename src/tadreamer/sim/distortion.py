@@ -13,7 +13,7 @@ applied in this order by :mod:`tadreamer.sim.imagination`:
    vertical within ``vertical_anisotropy`` (aspect-ratio resizing, squashed heights). The map
    is the exact inverse of the calibration model, so an ideal calibration is
    ``q = R · diag(1/scale) · p̂``. Camera centres move with the
-   world (``ĉ = A c``); camera orientations do not, so the rotation tilts the imagined world.
+   world (``ĉ = A c``, and step 5); camera orientations do not, so the rotation tilts the imagined world.
 3. **Intrinsics**: frames are rendered with a focal length that drifts over the clip
    (``f_r(t) = f · (1 + focal_drift · t/T)``, zoom creep); the reconstruction *reports*
    ``f_e(t) = f · focal_error · (1 + focal_tracking · focal_drift · t/T) · (1 + jitter_t)``.
@@ -22,7 +22,17 @@ applied in this order by :mod:`tadreamer.sim.imagination`:
 4. **Depth warp** per view: ``d̃ = d_ref · (d̂ / d_ref)^γ`` (γ < 1 compresses the far field),
    times a smooth multiplicative field ``1 + depth_field_noise · F(u, v)`` and white noise
    ``1 + depth_noise · ε`` per pixel.
-5. **Pose noise** on the reported camera-to-camera-0 transforms (frame 0 exact).
+5. **The route** (the reported camera centres) is tied to the depth by default (``route =
+   "tied"``): a reconstruction's depth and poses come from one network, so the route gets the
+   same linear error as the depth, ``ĉ = D · A · c`` with ``D = g · diag(1, 1/focal_error,
+   1/focal_error)`` (start axes): the focal error's lateral and vertical factor, and ``g`` the
+   depth warp's factor ``(d*/d_ref)^(γ−1)`` at frame 0's median imagined depth ``d*``
+   (:meth:`Distortion.route_factor`). A calibration that recovers the depth's linear part
+   therefore recovers the route's, up to the residuals. ``route = "independent"`` (the
+   ``independent`` preset, the model before issue 21) moves the camera centres with ``A`` alone,
+   so the FoV error and the warp's scale are errors of the depth that the route does not share.
+6. **Pose noise** on the reported camera-to-camera-0 transforms (frame 0 exact), independent of
+   the depth: drift growing with the distance from camera 0, and rotation jitter.
 
 :class:`DistortionConfig` holds the ranges a realisation is drawn from (seeded). The defaults
 aim at what the paper describes, not at what flatters a method; :meth:`Distortion.noiseless`
@@ -54,6 +64,9 @@ __all__ = [
     "movable_groups",
 ]
 
+#: How the reported route relates to the depth's linear error (see the module docstring, step 5).
+ROUTE_MODELS = ("tied", "independent")
+
 
 @dataclass(frozen=True)
 class DistortionConfig:
@@ -76,8 +89,13 @@ class DistortionConfig:
     pose_rotation_noise_deg: float = 0.5  # σ of reported camera rotation error
     hallucination_probability: float = 0.5  # chance of one object that is not there
     vanish_probability: float = 0.3  # chance that one real object is missing
+    route: str = "tied"  # "tied": the route shares the depth's linear error; "independent": only A
 
     def __post_init__(self) -> None:
+        if self.route not in ROUTE_MODELS:
+            raise ValidationError(
+                f"distortion route must be one of {', '.join(ROUTE_MODELS)}, got {self.route!r}"
+            )
         for name in ("depth_scale", "focal_error", "depth_gamma"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
@@ -139,8 +157,13 @@ class Distortion:
     hallucinated: tuple[Primitive, ...] = ()
     vanished: tuple[str, ...] = ()
     seed: int = 0
+    route: str = "tied"
 
     def __post_init__(self) -> None:
+        if self.route not in ROUTE_MODELS:
+            raise ValidationError(
+                f"distortion route must be one of {', '.join(ROUTE_MODELS)}, got {self.route!r}"
+            )
         s = np.asarray(self.scale, dtype=np.float64).reshape(-1)
         if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
             raise ValidationError(f"distortion scale must be 3 positive values, got {s.tolist()}")
@@ -197,6 +220,7 @@ class Distortion:
             hallucinated=hallucinated,
             vanished=vanished,
             seed=int(rng.integers(2**31 - 1)),
+            route=config.route,
         )
 
     def noiseless(self) -> Distortion:
@@ -220,6 +244,17 @@ class Distortion:
     def linear_inverse(self) -> FloatArray:
         """A⁻¹ = R · diag(1/scale): the ideal calibration (imagined → metric)."""
         return self.rotation @ np.diag(1.0 / self.scale)
+
+    def route_factor(self, depth_star: float) -> FloatArray:
+        """D (3,) along ``start`` axes: the reported route is ``D · A · c`` (step 5 of the module
+        docstring). Tied: ``g · (1, 1/focal_error, 1/focal_error)`` with ``g = (d*/d_ref)^(γ−1)``,
+        the depth warp's factor at ``depth_star`` (frame 0's median imagined depth); ones when
+        the route is independent. A depth that is not finite and positive counts as d_ref (g = 1)."""
+        if self.route == "independent":
+            return np.ones(3)
+        d = float(depth_star) if math.isfinite(depth_star) and depth_star > 0 else self.depth_reference
+        g = (d / self.depth_reference) ** (self.depth_gamma - 1.0)
+        return g * np.array([1.0, 1.0 / self.focal_error, 1.0 / self.focal_error])
 
     def warp_depth(self, depth: ArrayLike) -> FloatArray:
         """d̃ = d_ref · (d / d_ref)^γ (zeros stay zero)."""
@@ -270,6 +305,7 @@ class Distortion:
             "hallucinated": [p.name for p in self.hallucinated],
             "vanished": list(self.vanished),
             "seed": self.seed,
+            "route": self.route,
         }
 
 
@@ -300,11 +336,20 @@ def _paper_magnitude() -> DistortionConfig:
     return replace(DistortionConfig(), depth_scale=(1.2, 5.0))
 
 
-#: Named distortion settings: the realistic default, the default at the paper's raw-DA3 depth
-#: scale (several times too large), its invertible part only (scale, rotation, focal error: what a
-#: perfect linear calibration can remove entirely), and no error at all.
+def _independent_route() -> DistortionConfig:
+    """The default's error model with the route untied from the depth (the model before issue 21):
+    the camera centres move with ``A`` only, so the FoV error and the warp's scale are errors of
+    the depth the route does not share. A stress case for the waypoints."""
+    return replace(DistortionConfig(), route="independent")
+
+
+#: Named distortion settings: the realistic default (route tied to the depth), the same with an
+#: independent route, the default at the paper's raw-DA3 depth scale (several times too large),
+#: its invertible part only (scale, rotation, focal error: what a perfect linear calibration can
+#: remove entirely), and no error at all.
 DISTORTION_PRESETS: dict[str, Callable[[], DistortionConfig]] = {
     "default": DistortionConfig,
+    "independent": _independent_route,
     "paper": _paper_magnitude,
     "linear": _linear_only,
     "none": _no_error,

@@ -185,6 +185,8 @@ class Imagination:
     (NaN where none); ``labels`` (K, H, W) the :class:`~tadreamer.sim.scene.Label` of each pixel's
     surface in the imagined world. ``T_start_cam_true`` (K, 4, 4): true camera poses. ``failures``: injected
     failure labels (empty for a valid video). ``timeline``: the true mode timeline.
+    ``route_linear`` (3, 3): the linear map from true camera centres to reported ones before the
+    pose noise (``D · A``, :meth:`~tadreamer.sim.distortion.Distortion.route_factor`).
     """
 
     scenario: str
@@ -200,6 +202,7 @@ class Imagination:
     frames: NDArray[np.uint8] | None = None
     video_times: FloatArray | None = None
     video_path: Path | None = None
+    route_linear: FloatArray = field(default_factory=lambda: np.eye(3))
 
     @property
     def valid(self) -> bool:
@@ -431,7 +434,6 @@ class _ImaginedView:
     true_points: FloatArray  # (H, W, 3) start frame, NaN = none
     label: NDArray[np.int32]  # (H, W) Label of the surface seen (in the imagined world)
     T_start_cam: FloatArray  # true pose
-    c_hat: FloatArray  # imagined camera centre (start frame)
 
 
 def _render_view(
@@ -444,7 +446,7 @@ def _render_view(
 ) -> _ImaginedView:
     T_start_cam = invert_transform(T_world_start) @ camera_pose(T_world_body)
     R_i, c_i = T_start_cam[:3, :3], T_start_cam[:3, 3]
-    A, A_inv = distortion.linear, distortion.linear_inverse
+    A_inv = distortion.linear_inverse
     uu, vv = np.meshgrid(np.arange(K.width, dtype=float), np.arange(K.height, dtype=float))
     d_cam = np.stack([(uu - K.cx) / K.fx, (vv - K.cy) / K.fy, np.ones_like(uu)], axis=-1).reshape(-1, 3)
     d_true_start = d_cam @ (A_inv @ R_i).T  # A⁻¹ · R_i · K⁻¹ ũ
@@ -463,7 +465,6 @@ def _render_view(
         true_points=true_points.reshape(*shape, 3),
         label=label.reshape(shape),
         T_start_cam=T_start_cam,
-        c_hat=A @ c_i,
     )
 
 
@@ -511,7 +512,8 @@ def simulate_candidate(
     # 2. Render the sampled frames and turn them into what a reconstruction model reports.
     times = cfg.sample_times
     views = [render_at(float(t)) for t in times]
-    recon = _reported_reconstruction(views, times, dist, cfg.camera.intrinsics)
+    route_linear = np.diag(dist.route_factor(_median_depth(views[0][0].depth))) @ dist.linear
+    recon = _reported_reconstruction(views, times, dist, cfg.camera.intrinsics, route_linear)
     # 3. Optionally the whole clip, reusing the sampled frames where the times coincide.
     frames = video_times = None
     path = Path(video_path) if video_path is not None else None
@@ -536,7 +538,14 @@ def simulate_candidate(
         frames=frames,
         video_times=video_times,
         video_path=path,
+        route_linear=route_linear,
     )
+
+
+def _median_depth(depth: FloatArray) -> float:
+    """Median imagined depth of a view's valid pixels (the route's tie point; NaN when none)."""
+    valid = depth[depth > 0]
+    return float(np.median(valid)) if len(valid) else math.nan
 
 
 def _realise(
@@ -586,9 +595,14 @@ class _Renderer:
 
 
 def _reported_reconstruction(
-    views: list[tuple[_ImaginedView, Intrinsics]], times: FloatArray, dist: Distortion, K_true: Intrinsics
+    views: list[tuple[_ImaginedView, Intrinsics]],
+    times: FloatArray,
+    dist: Distortion,
+    K_true: Intrinsics,
+    route_linear: FloatArray,
 ) -> Reconstruction:
-    """Depth warps and noise, reported intrinsics and noisy relative poses (frame 0 exact).
+    """Depth warps and noise, reported intrinsics and noisy relative poses (frame 0 exact); the
+    camera centres are ``route_linear · c`` before the pose noise.
 
     Draws from ``default_rng(dist.seed)`` in a fixed order: per frame the depth field, the pixel
     noise and (after frame 0) the focal jitter; then per frame ≥ 1 the pose noise.
@@ -607,7 +621,7 @@ def _reported_reconstruction(
         tracked = 1.0 + dist.focal_tracking * (K_r.fx / K_true.fx - 1.0)  # share of zoom the model follows
         jitter = 1.0 + dist.focal_jitter * noise_rng.standard_normal() if t > 0 else 1.0
         intr.append(_scaled_intrinsics(K_true, dist.focal_error * tracked * jitter))
-        T_hat.append(make_transform(view.T_start_cam[:3, :3], view.c_hat))
+        T_hat.append(make_transform(view.T_start_cam[:3, :3], route_linear @ view.T_start_cam[:3, 3]))
     T_start_cam0_hat = T_hat[0]
     T_cam0_cam = np.stack([invert_transform(T_start_cam0_hat) @ T for T in T_hat])
     for i in range(1, len(T_cam0_cam)):
