@@ -26,7 +26,19 @@ from tadreamer.frames import FloatArray, Frame
 from tadreamer.scaled_transform import ScaledTransform, rotation_angle
 from tadreamer.types import PointCloud, Waypoints
 
-__all__ = ["Calibration", "CalibrationWarning", "KappaSource", "Stage1Result", "WarningCode"]
+__all__ = [
+    "Calibration",
+    "CalibrationWarning",
+    "KappaSource",
+    "MapUncertainty",
+    "Stage1Result",
+    "WarningCode",
+]
+
+#: χ²₃ quantile at 95 %: a 3-D Gaussian lies within √(this · λ_max) of its mean with ≥ 95 %.
+CHI2_3_95 = 7.814727903251178
+#: Two-sided 95 % quantile of the standard normal.
+Z_95 = 1.959963984540054
 
 
 class KappaSource(str, Enum):
@@ -161,6 +173,83 @@ class Stage1Result:
 
 
 @dataclass(frozen=True, eq=False)
+class MapUncertainty:
+    """What a calibrated point's stated bound (``uncertainty_m``, a 95 % radius in m) comes from.
+
+    Three independent parts, added in quadrature (:meth:`radius`):
+
+    - the fit's own: ``covariance`` (9, 9) of (log s, rotation vector, t / ``length``) from a
+      block jackknife over the final correspondences (:mod:`tadreamer.calibration.uncertainty`),
+      propagated through the map's Jacobian at the point: √(χ²₃,₉₅ · λ_max(J·Σ·Jᵀ));
+    - extrapolation: a point farther from the camera than the measured cloud reaches
+      (``support_m``, the 95th percentile of the measured ranges) inherits the scale's
+      uncertainty times its distance beyond it: z₉₅ · (σ_log s + ``beyond_support``) · (‖q‖ − support);
+    - the imagined route's own error, which no calibration removes (pose drift of the
+      reconstruction): ``route_drift`` × ‖q‖ (a 95 % radius per metre from camera 0).
+    """
+
+    covariance: FloatArray
+    length: float
+    support_m: float
+    beyond_support: float = 0.0
+    route_drift: float = 0.0
+
+    def __post_init__(self) -> None:
+        C = np.asarray(self.covariance, dtype=np.float64).reshape(9, 9)
+        if not np.all(np.isfinite(C)):
+            raise ValidationError("uncertainty covariance must be 9×9 finite values")
+        C = 0.5 * (C + C.T)
+        C.setflags(write=False)
+        object.__setattr__(self, "covariance", C)
+        for name in ("length", "support_m", "beyond_support", "route_drift"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0:
+                raise ValidationError(f"uncertainty {name} must be a finite number >= 0, but got {v}")
+            object.__setattr__(self, name, v)
+
+    @property
+    def scale_sigma(self) -> float:
+        """The largest 1σ of a log-scale (relative scale uncertainty) in the covariance."""
+        return float(math.sqrt(max(float(np.linalg.eigvalsh(self.covariance[:3, :3])[-1]), 0.0)))
+
+    def radius(self, transform: ScaledTransform, points: ArrayLike) -> FloatArray:
+        """(N,) 95 % radius (m) of the calibrated positions of imagined ``start`` points (N, 3)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        J = transform.jacobian(p, max(self.length, 1e-12))
+        cov = np.einsum("nij,jk,nlk->nil", J, self.covariance, J)
+        fit = CHI2_3_95 * np.clip(np.linalg.eigvalsh(cov)[:, -1], 0.0, None)
+        distance = np.linalg.norm(transform.apply(p), axis=1)
+        beyond = Z_95 * (self.scale_sigma + self.beyond_support) * np.maximum(distance - self.support_m, 0.0)
+        route = self.route_drift * distance
+        return np.sqrt(fit + beyond**2 + route**2)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "parameters": "log scale (3), rotation vector (3), translation / length (3)",
+            "covariance": [[float(v) for v in row] for row in self.covariance],
+            "length": self.length,
+            "support_m": self.support_m,
+            "beyond_support": self.beyond_support,
+            "route_drift": self.route_drift,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> MapUncertainty:
+        if not isinstance(data, Mapping):
+            raise ValidationError(f"'uncertainty' must be an object, but got {data!r}")
+        try:
+            return cls(
+                data["covariance"],
+                float(data["length"]),
+                float(data["support_m"]),
+                float(data.get("beyond_support", 0.0)),
+                float(data.get("route_drift", 0.0)),
+            )
+        except KeyError as exc:
+            raise ValidationError(f"'uncertainty' lacks the key {exc.args[0]!r}") from None
+
+
+@dataclass(frozen=True, eq=False)
 class Calibration:
     """Map from imagined ``start`` points to the measured cloud's metric ``start`` frame.
 
@@ -180,7 +269,10 @@ class Calibration:
     ``warnings`` hold degenerate-input findings (:class:`CalibrationWarning`: a
     :class:`WarningCode` and a message; strings "code: message" are converted);
     :attr:`must_not_use` is True when one of their codes voids the result (a pipeline rejects
-    the video on it). ``timing`` has ``stage1_s``, ``stage2_s``, ``total_s`` (seconds).
+    the video on it). ``uncertainty``: what each calibrated point's 95 % radius comes from
+    (:class:`MapUncertainty`; None when not estimated, e.g. a file from before issue 21), which
+    :meth:`apply_waypoints` states as ``uncertainty_m``; not voiding by itself.
+    ``timing`` has ``stage1_s``, ``stage2_s``, ``total_s`` (seconds).
     ``options``: the settings the result was computed with, as the nested dict of
     ``CalibrationOptions.to_dict()`` (empty when unknown); ``seed``: the seed (None when unknown).
     """
@@ -200,6 +292,7 @@ class Calibration:
     inlier_distance: float = math.nan
     options: Mapping[str, Any] = field(default_factory=dict)
     seed: int | None = None
+    uncertainty: MapUncertainty | None = None
 
     def __post_init__(self) -> None:
         transform = ScaledTransform(self.scale, self.rotation, self.translation)
@@ -244,14 +337,25 @@ class Calibration:
             attrs["normal"] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         return PointCloud(self.apply_points(cloud.points), attrs, Frame.START)
 
+    def waypoint_uncertainty(self, points: ArrayLike) -> FloatArray:
+        """(N,) stated 95 % radius (m) of the calibrated positions of imagined points; NaN when
+        this result carries no :class:`MapUncertainty`."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.uncertainty is None:
+            return np.full(len(p), np.nan)
+        return self.uncertainty.radius(self.transform, p)
+
     def apply_waypoints(self, waypoints: Waypoints) -> Waypoints:
-        """w = R·S*·ŵ + t; modes and times unchanged, yaw follows the mapped heading direction."""
+        """w = R·S*·ŵ + t; modes and times unchanged, yaw follows the mapped heading direction;
+        each waypoint states its bound ``uncertainty_m`` (:meth:`waypoint_uncertainty`) when the
+        result has one."""
         _require_start(waypoints.frame, "waypoints")
         yaws = waypoints.yaws
         heading = np.stack([np.cos(yaws), np.sin(yaws), np.zeros_like(yaws)], axis=1)
         mapped = self.transform.apply_directions(np.nan_to_num(heading))
         new_yaw = np.where(np.isnan(yaws), np.nan, np.arctan2(mapped[:, 1], mapped[:, 0]))
-        return waypoints.with_positions(self.apply_points(waypoints.positions), Frame.START, new_yaw)
+        bounds = self.waypoint_uncertainty(waypoints.positions)
+        return waypoints.with_positions(self.apply_points(waypoints.positions), Frame.START, new_yaw, bounds)
 
     def to_dict(self) -> dict[str, Any]:
         """The calibration JSON contract (``tadreamer calibrate --out``; the file adds ``waypoints``,
@@ -274,6 +378,7 @@ class Calibration:
             "timing": {k: float(v) for k, v in self.timing.items()},
             "options": copy.deepcopy(dict(self.options)),
             "seed": self.seed,
+            "uncertainty": None if self.uncertainty is None else self.uncertainty.to_dict(),
         }
 
     @classmethod
@@ -307,6 +412,9 @@ class Calibration:
                 else float(data["inlier_distance"]),
                 options=_options_of(data.get("options", {})),
                 seed=None if data.get("seed") is None else _integer(data["seed"], "seed"),
+                uncertainty=None
+                if data.get("uncertainty") is None
+                else MapUncertainty.from_dict(data["uncertainty"]),
             )
         except KeyError as exc:
             raise ValidationError(f"calibration data lacks the key {exc.args[0]!r}") from None

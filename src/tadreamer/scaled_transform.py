@@ -59,6 +59,22 @@ class ScaledTransform:
         """Map (N, 3) direction vectors (no translation, not normalised): ``R · diag(s) · v``."""
         return (np.asarray(vectors, dtype=np.float64) * self.scale) @ self.rotation.T
 
+    def jacobian(self, points: ArrayLike, length: float = 1.0) -> FloatArray:
+        """(N, 3, 9) ∂q/∂(log s, rotation vector, t / length) at imagined points (N, 3).
+
+        The rotation vector ω perturbs on the left (R → exp([ω]×)·R), so ∂q/∂ω = −[R·S·p]×;
+        ``length`` makes the translation block dimensionless like the other two."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        scaled = p * self.scale
+        x, y, z = (scaled @ self.rotation.T).T
+        J = np.zeros((len(p), 3, 9))
+        J[:, :, :3] = scaled[:, None, :] * self.rotation[None, :, :]  # ∂q/∂log s_k = s_k p_k R e_k
+        J[:, 0, 4], J[:, 0, 5] = z, -y
+        J[:, 1, 3], J[:, 1, 5] = -z, x
+        J[:, 2, 3], J[:, 2, 4] = y, -x
+        J[:, :, 6:] = length * np.eye(3)
+        return J
+
     def change_from(self, other: ScaledTransform, length: float) -> float:
         """Largest parameter change to ``other``: |Δ log s|, rotation angle (rad), |Δt| / length."""
         ds = float(np.max(np.abs(np.log(self.scale / other.scale))))

@@ -316,12 +316,16 @@ def parse_mode(value: str | Mode) -> Mode:
 
 @dataclass(frozen=True, eq=False)
 class Waypoint:
-    """A reference waypoint: time ``t`` (s on the video timeline), position (m), yaw (rad or None)."""
+    """A reference waypoint: time ``t`` (s on the video timeline), position (m), yaw (rad or None).
+
+    ``uncertainty_m``: a calibrated waypoint's stated bound, the radius (m) of a ball around
+    ``position`` that holds the true position with 95 % probability (None: no bound stated)."""
 
     t: float
     position: FloatArray
     yaw: float | None = None
     mode: Mode = Mode.GROUND
+    uncertainty_m: float | None = None
 
     def __post_init__(self) -> None:
         t = float(self.t)
@@ -338,11 +342,17 @@ class Waypoint:
         object.__setattr__(self, "position", pos)
         object.__setattr__(self, "yaw", yaw)
         object.__setattr__(self, "mode", parse_mode(self.mode))
+        if self.uncertainty_m is not None:
+            u = self.uncertainty_m
+            if isinstance(u, bool) or not isinstance(u, int | float) or not math.isfinite(u) or u < 0:
+                raise ValidationError(f"waypoint uncertainty_m must be a finite number >= 0, but got {u!r}")
+            object.__setattr__(self, "uncertainty_m", float(u))
 
     def __repr__(self) -> str:
         yaw = "None" if self.yaw is None else f"{self.yaw:.3f}"
         pos = np.round(self.position, 3).tolist()
-        return f"Waypoint(t={self.t:.3f}, position={pos}, yaw={yaw}, mode={self.mode.value})"
+        bound = "" if self.uncertainty_m is None else f", uncertainty_m={self.uncertainty_m:.3f}"
+        return f"Waypoint(t={self.t:.3f}, position={pos}, yaw={yaw}, mode={self.mode.value}{bound})"
 
 
 @dataclass(frozen=True, eq=False)
@@ -375,19 +385,33 @@ class Waypoints:
         positions: ArrayLike,
         yaws: ArrayLike | None = None,
         modes: Sequence[Mode | str] | None = None,
+        uncertainties: ArrayLike | None = None,
     ) -> Waypoints:
-        """Build from arrays; NaN yaw means "no yaw reference"."""
+        """Build from arrays; NaN yaw means "no yaw reference", NaN uncertainty "no bound stated"."""
         t = np.asarray(times, dtype=np.float64).reshape(-1)
         p = as_points(positions, "waypoint positions") if len(t) else np.zeros((0, 3))
         if len(p) != len(t):
             raise ValidationError(f"{len(t)} waypoint times but {len(p)} positions")
         y = np.full(len(t), np.nan) if yaws is None else np.asarray(yaws, dtype=np.float64).reshape(-1)
         m = [Mode.GROUND] * len(t) if modes is None else list(modes)
-        if len(y) != len(t) or len(m) != len(t):
-            raise ValidationError(f"{len(t)} waypoint times but {len(y)} yaws and {len(m)} modes")
+        u = (
+            np.full(len(t), np.nan)
+            if uncertainties is None
+            else np.asarray(uncertainties, dtype=np.float64).reshape(-1)
+        )
+        if len(y) != len(t) or len(m) != len(t) or len(u) != len(t):
+            raise ValidationError(
+                f"{len(t)} waypoint times but {len(y)} yaws, {len(m)} modes and {len(u)} uncertainties"
+            )
         items = tuple(
-            Waypoint(float(ti), pi, None if np.isnan(yi) else float(yi), parse_mode(mi))
-            for ti, pi, yi, mi in zip(t, p, y, m, strict=True)
+            Waypoint(
+                float(ti),
+                pi,
+                None if np.isnan(yi) else float(yi),
+                parse_mode(mi),
+                None if np.isnan(ui) else float(ui),
+            )
+            for ti, pi, yi, mi, ui in zip(t, p, y, m, u, strict=True)
         )
         return cls(parse_frame(frame), items)
 
@@ -419,16 +443,29 @@ class Waypoints:
     def modes(self) -> tuple[Mode, ...]:
         return tuple(w.mode for w in self.items)
 
+    @property
+    def uncertainties(self) -> FloatArray:
+        """Each waypoint's ``uncertainty_m`` (95 % radius, m), NaN where none is stated."""
+        return np.array(
+            [np.nan if w.uncertainty_m is None else w.uncertainty_m for w in self.items], dtype=np.float64
+        )
+
     def with_positions(
-        self, positions: ArrayLike, frame: Frame | str | None = None, yaws: ArrayLike | None = None
+        self,
+        positions: ArrayLike,
+        frame: Frame | str | None = None,
+        yaws: ArrayLike | None = None,
+        uncertainties: ArrayLike | None = None,
     ) -> Waypoints:
-        """Same times and modes, new positions (and optionally yaws and frame)."""
+        """Same times and modes, new positions (and optionally yaws, bounds and frame); the bounds
+        are kept unless given (a rigid move keeps a radius)."""
         return Waypoints.from_arrays(
             self.frame if frame is None else frame,
             self.times,
             positions,
             self.yaws if yaws is None else yaws,
             self.modes,
+            self.uncertainties if uncertainties is None else uncertainties,
         )
 
     def transformed(self, T_new_old: ArrayLike, frame: Frame | str | None = None) -> Waypoints:

@@ -11,6 +11,7 @@ from tadreamer.calibration import (
     CalibrationOptions,
     CalibrationWarning,
     KappaSource,
+    MapUncertainty,
     Stage1Result,
     Stage2Options,
     WarningCode,
@@ -23,6 +24,7 @@ from tadreamer.io.calibration import (
     read_calibration,
     write_calibration,
 )
+from tadreamer.io.waypoints import waypoints_from_dict, waypoints_to_dict
 from tadreamer.types import Waypoints
 
 OPTIONS = CalibrationOptions(seed=5, stage2=Stage2Options(refine_points=4000))
@@ -89,6 +91,7 @@ def test_the_contract_keeps_its_keys():
     assert set(data) == {
         "method", "frame", "mapping", "scale", "rotation", "translation", "stage1", "stage2", "rmse",
         "overlap", "inlier_distance", "iterations", "converged", "warnings", "timing", "options", "seed",
+        "uncertainty",  # issue 21: what each calibrated waypoint's uncertainty_m comes from (null: none)
     }  # fmt: skip
     assert set(data["stage1"]) == {"kappa", "kappa_source", "scale", "theta_deg", "search_scale", "rotation"}
     assert "waypoints" not in data and read_back(data).waypoints is None
@@ -146,3 +149,43 @@ def test_not_an_object_or_not_json(tmp_path):
     (tmp_path / "broken.json").write_text("{")
     with pytest.raises(InputFileError, match="invalid JSON"):
         read_calibration(tmp_path / "broken.json")
+
+
+def _uncertainty() -> MapUncertainty:
+    covariance = np.diag([1e-4, 4e-4, 9e-4, 1e-6, 1e-6, 1e-6, 1e-4, 1e-4, 1e-4])
+    return MapUncertainty(covariance, length=3.0, support_m=6.0, beyond_support=0.02, route_drift=0.05)
+
+
+def test_calibrated_waypoints_state_their_bound_in_the_file(tmp_path):
+    """Issue 21: ``waypoints.waypoints[i].uncertainty_m`` (95 %, m) beside each calibrated waypoint,
+    and the record it comes from round-trips."""
+    cal = _calibration(uncertainty=_uncertainty())
+    calibrated = cal.apply_waypoints(_waypoints())
+    bounds = calibrated.uncertainties
+    assert np.all(np.isfinite(bounds)) and np.all(bounds > 0)
+    np.testing.assert_allclose(bounds, cal.waypoint_uncertainty(_waypoints().positions))
+    path = write_calibration(tmp_path / "calibration.json", cal, calibrated)
+    data = json.loads(path.read_text())
+    assert [w["uncertainty_m"] for w in data["waypoints"]["waypoints"]] == pytest.approx(bounds.tolist())
+    back = read_calibration(path)
+    assert back.calibration.to_dict() == cal.to_dict()
+    assert back.waypoints is not None
+    np.testing.assert_allclose(back.waypoints.uncertainties, bounds)
+    np.testing.assert_allclose(back.calibration.waypoint_uncertainty(_waypoints().positions), bounds)
+
+
+def test_a_file_from_before_the_bounds_still_reads():
+    data = calibration_to_dict(_calibration(), _waypoints())
+    del data["uncertainty"]
+    back = read_back(data)
+    assert back.calibration.uncertainty is None and back.waypoints is not None
+    assert np.all(np.isnan(back.waypoints.uncertainties))
+    assert all("uncertainty_m" not in w for w in waypoints_to_dict(back.waypoints)["waypoints"])
+    assert np.all(np.isnan(back.calibration.apply_waypoints(_waypoints()).uncertainties))
+
+
+def test_bad_bounds_name_the_waypoint():
+    data = waypoints_to_dict(_waypoints())
+    data["waypoints"][1]["uncertainty_m"] = -0.1
+    with pytest.raises(ValidationError, match="waypoint 1: waypoint uncertainty_m must be a finite number"):
+        waypoints_from_dict(data)

@@ -226,3 +226,16 @@ def test_typed_pieces_and_metrics_and_the_file_they_give(result, tmp_path):
     # the file records every parameter used: the robot comes back equal, fallback options included
     assert robot_config_from_dict(back.robot) == result.robot
     assert back.robot["planner"]["fallback"]["iterations_factor"] == 4
+
+
+def test_waypoints_whose_stated_bound_exceeds_the_clearance_are_flagged(wall_map):
+    """Issue 21: a calibrated waypoint's ``uncertainty_m`` reaches the planner; one larger than
+    radius + safety margin is named in a warning (the path itself is unchanged)."""
+    pos = np.array([[1.5, 2.0, 0.2], [3.5, 2.2, 0.2]])
+    plain = Waypoints.from_arrays("world", [0.0, 1.0], pos)
+    bounded = Waypoints.from_arrays("world", [0.0, 1.0], pos, uncertainties=[0.02, 0.9])
+    a, b = plan(wall_map, plain), plan(wall_map, bounded)
+    assert not any("states them only to within" in w for w in a.warnings)
+    (flag,) = [w for w in b.warnings if "states them only to within" in w]
+    assert flag.startswith("waypoints 1:") and "0.90 m" in flag
+    np.testing.assert_array_equal(a.trajectory.position, b.trajectory.position)

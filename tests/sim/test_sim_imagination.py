@@ -159,11 +159,9 @@ def test_the_tied_route_shares_the_depth_linear_error(small_imagination):
     assert np.abs(untied.route_linear - depth_map).max() > 0.05
 
 
-def test_the_tied_route_takes_the_warp_factor_at_the_median_depth():
-    dist = replace(Distortion(scale=[1.2, 1.1, 0.9]), focal_error=1.25, depth_gamma=0.9, depth_reference=2.0)
-    g = (8.0 / 2.0) ** (0.9 - 1.0)
-    np.testing.assert_allclose(dist.route_factor(8.0), [g, g / 1.25, g / 1.25])
-    np.testing.assert_allclose(dist.route_factor(float("nan")), [1.0, 0.8, 0.8])
-    np.testing.assert_allclose(replace(dist, route="independent").route_factor(8.0), 1.0)
+def test_the_tied_route_takes_the_focal_error_factor():
+    dist = replace(Distortion(scale=[1.2, 1.1, 0.9]), focal_error=1.25, depth_gamma=0.9)
+    np.testing.assert_allclose(dist.route_factor(), [1.0, 0.8, 0.8])
+    np.testing.assert_allclose(replace(dist, route="independent").route_factor(), 1.0)
     with pytest.raises(ValidationError, match="route"):
         DistortionConfig(route="loose")

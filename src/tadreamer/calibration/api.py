@@ -12,6 +12,7 @@ from threadpoolctl import threadpool_limits
 from tadreamer.calibration.correspondences import (
     CorrespondenceFinder,
     MeasuredCloud,
+    PairSet,
     prepare_measured,
     subsample,
 )
@@ -23,7 +24,8 @@ from tadreamer.calibration.registry import get_method
 from tadreamer.calibration.result import Calibration, Stage1Result
 from tadreamer.calibration.seeds import Stream, generator
 from tadreamer.calibration.settings import IcpSettings
-from tadreamer.calibration_record import CalibrationWarning, WarningCode
+from tadreamer.calibration.uncertainty import estimate_uncertainty
+from tadreamer.calibration_record import CalibrationWarning, MapUncertainty, WarningCode
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray, Frame
 from tadreamer.scaled_transform import ScaledTransform, rotation_angle
@@ -84,7 +86,10 @@ def calibrate(
         fit, fit_first = _fit_points(imagined_points, first_frame, options)
         problem = CalibrationProblem(fit, prepared, image_hfov, camera_hfov, options, first_frame=fit_first)
         outcome = strategy.solve(problem, callback)
-        rmse, overlap, inlier = _quality(problem, outcome.transform)
+        rmse, overlap, inlier, pairs = _quality(problem, outcome.transform)
+        uncertainty = estimate_uncertainty(
+            pairs, outcome.transform, prepared.points, prepared.extent, options
+        )
     warnings += list(outcome.warnings)
     warnings += _bound_warnings(outcome, options)
     warnings += _pose_warnings(outcome.transform, prepared.median_range, options)
@@ -96,7 +101,7 @@ def calibrate(
                 f"calibrated imagined cloud (minimum {100 * options.warnings.min_overlap:.0f}%)",
             )
         )
-    return _result(strategy.name, outcome, rmse, overlap, inlier, warnings, options, started)
+    return _result(strategy.name, outcome, rmse, overlap, inlier, warnings, options, started, uncertainty)
 
 
 def _result(
@@ -108,6 +113,7 @@ def _result(
     warnings: list[CalibrationWarning],
     options: CalibrationOptions,
     started: float,
+    uncertainty: MapUncertainty | None = None,
 ) -> Calibration:
     t = outcome.transform
     return Calibration(
@@ -130,11 +136,15 @@ def _result(
         inlier_distance=inlier,
         options=options.to_dict(),
         seed=options.seed,
+        uncertainty=uncertainty,
     )
 
 
-def _quality(problem: CalibrationProblem, transform: ScaledTransform) -> tuple[float, float, float]:
-    """rmse and overlap at the final map, on sets drawn the same way for every method."""
+def _quality(
+    problem: CalibrationProblem, transform: ScaledTransform
+) -> tuple[float, float, float, PairSet]:
+    """rmse, overlap and inlier distance at the final map, on sets drawn the same way for every
+    method, and the pairs they come from (the stated bound is estimated on them)."""
     rng = generator(problem.options.seed, Stream.QUALITY)
     settings = IcpSettings.full(problem.options)
     finder = CorrespondenceFinder.for_round(
@@ -143,7 +153,7 @@ def _quality(problem: CalibrationProblem, transform: ScaledTransform) -> tuple[f
     pairs = finder.find(transform)
     inlier = problem.measured.inlier_distance(problem.options)
     rmse = pairs.rmse if len(pairs.weights) else math.nan
-    return rmse, pairs.overlap(inlier), inlier
+    return rmse, pairs.overlap(inlier), inlier, pairs
 
 
 def _fit_points(

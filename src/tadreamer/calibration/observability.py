@@ -30,17 +30,8 @@ _DOMINANT = 0.7
 
 def pair_information(pairs: PairSet, transform: ScaledTransform, length: float) -> FloatArray:
     """(9, 9) JᵀWJ of the residuals R·diag(s)·p + t − q in (log s, rotation vector, t / length)."""
-    p, w = pairs.source, pairs.weights
-    scaled = p * transform.scale
-    mapped = scaled @ transform.rotation.T
-    J = np.zeros((len(p), 3, 9))
-    J[:, :, :3] = scaled[:, None, :] * transform.rotation[None, :, :]  # ∂r/∂log s_k = s_k p_k R e_k
-    x, y, z = mapped.T
-    J[:, 0, 4], J[:, 0, 5] = z, -y  # ∂r/∂ω = −[R·S·p]×
-    J[:, 1, 3], J[:, 1, 5] = -z, x
-    J[:, 2, 3], J[:, 2, 4] = y, -x
-    J[:, :, 6:] = length * np.eye(3)
-    return np.einsum("n,nij,nik->jk", w, J, J)
+    J = transform.jacobian(pairs.source, length)
+    return np.einsum("n,nij,nik->jk", pairs.weights, J, J)
 
 
 def weak_scale_axes(

@@ -4,7 +4,8 @@
 ``scales`` (bounds), ``search`` (stage 1's global scale search), ``levelling`` (stage 1's
 tilt), ``correspondences`` (sample sizes, trimming, range weights, the sensor window), ``icp``
 (rounds, acceleration, :class:`ConvergenceCriteria`), ``stage2`` (multi-start, screening, final
-refinement, pose prior, observability) and ``warnings`` (quality thresholds); plus a few
+refinement, pose prior, observability), ``warnings`` (quality thresholds) and ``uncertainty``
+(the bound stated on every calibrated point); plus a few
 top-level fields. Every field carries its help text (``field(metadata={"help": …})``), which
 :func:`options_toml` prints as comments; every field is read by the solver.
 
@@ -35,6 +36,7 @@ __all__ = [
     "ScaleOptions",
     "SearchOptions",
     "Stage2Options",
+    "UncertaintyOptions",
     "WarningOptions",
     "load_options",
     "options_toml",
@@ -458,6 +460,33 @@ class WarningOptions(_Record):
 
 
 @dataclass(frozen=True)
+class UncertaintyOptions(_Record):
+    """The stated bound on every calibrated point (``uncertainty_m``, a 95 % radius; issue 21)."""
+
+    SECTION: ClassVar[str] = "uncertainty"
+
+    blocks: int = _opt(
+        3, "jackknife blocks per direction (azimuth, elevation, range) of the measured pairs: blocks³ in all"
+    )
+    beyond_support: float = _opt(
+        0.02,
+        "relative scale uncertainty (1σ) added to the fit's beyond the measured cloud's reach: the "
+        "imagination's depth warp is not linear, so the scale fitted on what was measured drifts past it",
+    )
+    route_drift: float = _opt(
+        0.05,
+        "the imagined route's own error no calibration removes (the reconstruction's pose drift), as a "
+        "95 % radius per metre from the first camera; 0 states the map's uncertainty alone",
+    )
+
+    def __post_init__(self) -> None:
+        self._integers({"blocks": 2})
+        self._numbers(("beyond_support", "route_drift"))
+        self._within("beyond_support", 0.0, math.inf, closed_low=True, closed_high=False)
+        self._within("route_drift", 0.0, math.inf, closed_low=True, closed_high=False)
+
+
+@dataclass(frozen=True)
 class CalibrationOptions(_Record):
     """Settings shared by every calibration method; each group is its own record."""
 
@@ -483,6 +512,9 @@ class CalibrationOptions(_Record):
         "quality thresholds of the "
         "warnings"
     )})
+    uncertainty: UncertaintyOptions = field(
+        default_factory=UncertaintyOptions, metadata={"help": "the 95 % bound on every calibrated point"}
+    )
     coverage_percentile: float = _opt(
         1.0, "azimuth percentile (each side) of the measured horizontal coverage Θ behind κ"
     )

@@ -5,8 +5,16 @@ from tadreamer.calibration_record import (
     Calibration,
     CalibrationWarning,
     KappaSource,
+    MapUncertainty,
     Stage1Result,
     WarningCode,
 )
 
-__all__ = ["Calibration", "CalibrationWarning", "KappaSource", "Stage1Result", "WarningCode"]
+__all__ = [
+    "Calibration",
+    "CalibrationWarning",
+    "KappaSource",
+    "MapUncertainty",
+    "Stage1Result",
+    "WarningCode",
+]

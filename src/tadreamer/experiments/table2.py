@@ -45,6 +45,7 @@ __all__ = [
     "Table2Config",
     "Table2Result",
     "parse_list",
+    "route_oracle",
     "run_table2",
     "scenario_cells",
 ]
@@ -107,6 +108,21 @@ class Table2Cell:
     seconds: float
     waypoint_error_m: float = math.nan  # mean ‖calibrated − true camera centre‖ over frames 1…K−1
     waypoint_dz_m: float = math.nan  # mean |Δz| of the same (flight altitudes)
+    waypoint_errors_m: tuple[float, ...] = ()  # per waypoint (frames 1…K−1)
+    waypoint_bounds_m: tuple[float, ...] = ()  # the stated uncertainty_m of each (NaN: none)
+
+    @property
+    def waypoint_bound_m(self) -> float:
+        """The largest stated ``uncertainty_m`` of this cell's waypoints (NaN when none)."""
+        finite = [b for b in self.waypoint_bounds_m if math.isfinite(b)]
+        return max(finite) if finite else math.nan
+
+    @property
+    def voided(self) -> bool:
+        """A warning whose code voids the result (target 2 exempts such cells)."""
+        from tadreamer.calibration_record import CalibrationWarning
+
+        return any(CalibrationWarning.parse(w).must_not_use for w in self.warnings)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -122,6 +138,9 @@ class Table2Cell:
             "seconds": self.seconds,
             "waypoint_error_m": _num(self.waypoint_error_m),
             "waypoint_dz_m": _num(self.waypoint_dz_m),
+            "waypoint_bound_m": _num(self.waypoint_bound_m),
+            "waypoint_errors_m": [_num(v) for v in self.waypoint_errors_m],
+            "waypoint_bounds_m": [_num(v) for v in self.waypoint_bounds_m],
         }
 
 
@@ -148,6 +167,9 @@ class ScenarioRun:
     # the oracle's mean waypoint error (m): where the map that best fits frame 0's depth puts the
     # route (not a floor: the imagined route's errors are not those of frame 0's points)
     oracle_waypoint_error_m: float = math.nan
+    # the route oracle's (issue 21): the best R·diag(s)·p + t fitted to the true route itself, so
+    # what is left is the route's own error (pose drift, zoom creep) that no linear map removes
+    route_oracle_waypoint_error_m: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         data = {**self.__dict__, "effective_scale": list(self.effective_scale)}
@@ -156,6 +178,7 @@ class ScenarioRun:
             oracle_marde_percent=_num(self.oracle_marde_percent),
             oracle_scale=list(self.oracle_scale),
             oracle_waypoint_error_m=_num(self.oracle_waypoint_error_m),
+            route_oracle_waypoint_error_m=_num(self.route_oracle_waypoint_error_m),
         )
         return data
 
@@ -194,6 +217,39 @@ class Table2Result:
         """Mean waypoint error (m) of the linear oracle over the scenarios (a reference, not a floor)."""
         err = [r.oracle_waypoint_error_m for r in self.runs if math.isfinite(r.oracle_waypoint_error_m)]
         return float(np.mean(err)) if err else math.nan
+
+    def route_oracle_waypoint_mean(self) -> float:
+        """Mean waypoint error (m) of the route oracle over the scenarios (the floor a linear
+        calibration of the route can reach)."""
+        err = [r.route_oracle_waypoint_error_m for r in self.runs]
+        err = [e for e in err if math.isfinite(e)]
+        return float(np.mean(err)) if err else math.nan
+
+    def waypoint_coverage(self, method: str) -> dict[str, Any]:
+        """How the stated bounds of ``method``'s waypoints hold: the share with error ≤ bound,
+        the median bound and error, and the waypoints with error > 0.5 m above their bound in a
+        cell without a voiding warning (issue 21's target 2)."""
+        err: list[float] = []
+        bound: list[float] = []
+        silent = 0
+        for c in self.cells:
+            if c.method != method:
+                continue
+            for e, b in zip(c.waypoint_errors_m, c.waypoint_bounds_m, strict=True):
+                if math.isfinite(e) and math.isfinite(b):
+                    err.append(e)
+                    bound.append(b)
+                    silent += int(e > 0.5 and b < e and not c.voided)
+        if not err:
+            return {"waypoints": 0}
+        e_arr, b_arr = np.array(err), np.array(bound)
+        return {
+            "waypoints": len(err),
+            "covered": float(np.mean(e_arr <= b_arr)),
+            "median_bound_m": float(np.median(b_arr)),
+            "median_error_m": float(np.median(e_arr)),
+            "silent_over_half_metre": silent,
+        }
 
     def waypoint_mean(self, method: str) -> tuple[float, float]:
         """Mean waypoint error and mean |Δz| (m) of a method over the scenarios."""
@@ -252,6 +308,8 @@ class Table2Result:
                 for m in cfg.methods
             },
             "linear_oracle_waypoint_mean_m": _num(self.oracle_waypoint_mean()),
+            "route_oracle_waypoint_mean_m": _num(self.route_oracle_waypoint_mean()),
+            "waypoint_coverage": {m: self.waypoint_coverage(m) for m in cfg.methods},
             "runs": [r.to_dict() for r in self.runs],
         }
 
@@ -289,6 +347,16 @@ class Table2Result:
         oracle_route = self.oracle_waypoint_mean()
         if math.isfinite(oracle_route):
             lines.append(f"- reference, the linear oracle (frame 0's best depth map): {oracle_route:.3f}")
+        route_floor = self.route_oracle_waypoint_mean()
+        if math.isfinite(route_floor):
+            lines.append(f"- reference, the route oracle (the true route's best map): {route_floor:.3f}")
+        cover = self.waypoint_coverage("ours")
+        if cover.get("waypoints"):
+            lines.append(
+                f"- ours' stated bounds (uncertainty_m, 95 %): {100 * cover['covered']:.0f}% of "
+                f"{cover['waypoints']} waypoints within their bound; median bound "
+                f"{cover['median_bound_m']:.3f} m against a median error of {cover['median_error_m']:.3f} m"
+            )
         lines.append("")
         lines.append(
             f"Cells are MADE (m) / MARDE (%) on the common valid ToF pixels of the first camera "
@@ -421,7 +489,16 @@ def scenario_cells(
     true_centres = imagined.T_start_cam_true[1:, :3, 3]
     if len(centres):
         oracle_off = np.linalg.norm(oracle.apply(centres) - true_centres, axis=1)
-        run = dataclasses.replace(run, oracle_waypoint_error_m=float(np.mean(oracle_off)))
+        route_map = route_oracle(
+            reconstruction_waypoints(imagined.reconstruction, imagined.timeline).positions,
+            imagined.T_start_cam_true[:, :3, 3],
+        )
+        route_off = np.linalg.norm(route_map.apply(centres) - true_centres, axis=1)
+        run = dataclasses.replace(
+            run,
+            oracle_waypoint_error_m=float(np.mean(oracle_off)),
+            route_oracle_waypoint_error_m=float(np.mean(route_off)),
+        )
     # 3. Each method: calibrate, render the calibrated cloud from the first camera, compare.
     for method in cfg.methods:
         t1 = time.perf_counter()
@@ -436,6 +513,8 @@ def scenario_cells(
         pred = render_depth(start_to_cam(calib.apply_points(evaluated.points)), tof.intrinsics)
         err = depth_errors(pred, tof.depth)
         off = calib.apply_points(centres) - true_centres
+        errors = np.linalg.norm(off, axis=1)
+        bounds = calib.waypoint_uncertainty(centres)
         cells.append(
             Table2Cell(
                 scenario=name,
@@ -448,8 +527,10 @@ def scenario_cells(
                 converged=bool(calib.converged),
                 warnings=tuple(str(w) for w in calib.warnings),
                 seconds=calib_s,
-                waypoint_error_m=float(np.mean(np.linalg.norm(off, axis=1))) if len(off) else math.nan,
+                waypoint_error_m=float(np.mean(errors)) if len(off) else math.nan,
                 waypoint_dz_m=float(np.mean(np.abs(off[:, 2]))) if len(off) else math.nan,
+                waypoint_errors_m=tuple(float(v) for v in errors),
+                waypoint_bounds_m=tuple(float(v) for v in bounds),
             )
         )
     return run, cells
@@ -486,6 +567,22 @@ def linear_oracle(
         np.full(3, 1e-3), np.full(3, 1e3), inner_iterations=5000, inner_tolerance=1e-14
     )
     return estimator.estimate(imagined_points[seen], truth[seen], weights, ScaledTransform.identity())
+
+
+def route_oracle(imagined_centres: FloatArray, true_centres: FloatArray) -> ScaledTransform:
+    """The best map q = R·diag(s)·p + t from the imagined camera centres (K, 3) to the true ones,
+    by least squares (issue 21's reference for the waypoints; ground truth, not a method)."""
+    from tadreamer.calibration.estimators import AnisotropicSimilarityEstimator
+    from tadreamer.scaled_transform import ScaledTransform
+
+    p = np.asarray(imagined_centres, dtype=np.float64)
+    q = np.asarray(true_centres, dtype=np.float64)
+    if len(p) < 3:
+        return ScaledTransform.identity()
+    estimator = AnisotropicSimilarityEstimator(
+        np.full(3, 1e-3), np.full(3, 1e3), inner_iterations=5000, inner_tolerance=1e-14
+    )
+    return estimator.estimate(p, q, np.full(len(p), 1.0 / len(p)), ScaledTransform.identity())
 
 
 def parse_list(text: str | None, valid: Sequence[str], what: str) -> tuple[str, ...] | None:

@@ -1,4 +1,5 @@
-"""Waypoints JSON: ``{"frame": "start"|"world", "waypoints": [{"t", "position", "yaw", "mode"}]}``."""
+"""Waypoints JSON: ``{"frame": "start"|"world", "waypoints": [{"t", "position", "yaw", "mode"}]}``;
+a calibrated waypoint also states ``uncertainty_m`` (its 95 % radius, m)."""
 
 from __future__ import annotations
 
@@ -13,20 +14,25 @@ __all__ = ["read_waypoints", "waypoints_from_dict", "waypoints_to_dict", "write_
 
 
 def waypoints_to_dict(waypoints: Waypoints) -> dict[str, Any]:
-    return {
-        "frame": waypoints.frame.value,
-        "waypoints": [
-            {"t": w.t, "position": [float(v) for v in w.position], "yaw": w.yaw, "mode": w.mode.value}
-            for w in waypoints
-        ],
-    }
+    """The contract's object; a waypoint with a stated bound also gets ``uncertainty_m`` (m, 95 %)."""
+    return {"frame": waypoints.frame.value, "waypoints": [_waypoint_dict(w) for w in waypoints]}
+
+
+def _waypoint_dict(w: Waypoint) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "t": w.t, "position": [float(v) for v in w.position], "yaw": w.yaw, "mode": w.mode.value,
+    }  # fmt: skip
+    if w.uncertainty_m is not None:
+        out["uncertainty_m"] = w.uncertainty_m
+    return out
 
 
 def waypoints_from_dict(data: Any, require_mode: bool = False) -> Waypoints:
     """Parse the waypoint contract; raises ValidationError naming the offending entry.
 
     A waypoint without ``mode`` is ``ground`` unless ``require_mode`` (the planner's reading:
-    a missing label must not silently mean rolling), then an error naming the waypoint."""
+    a missing label must not silently mean rolling), then an error naming the waypoint. A missing or
+    null ``uncertainty_m`` means no bound (files from before issue 21)."""
     if not isinstance(data, dict):
         raise ValidationError("waypoints file must hold a JSON object with 'frame' and 'waypoints'")
     if "frame" not in data:
@@ -42,7 +48,9 @@ def waypoints_from_dict(data: Any, require_mode: bool = False) -> Waypoints:
         if missing:
             raise ValidationError(f"waypoint {i} lacks {', '.join(missing)}")
         try:
-            items.append(Waypoint(e["t"], e["position"], e.get("yaw"), e.get("mode", "ground")))
+            items.append(
+                Waypoint(e["t"], e["position"], e.get("yaw"), e.get("mode", "ground"), e.get("uncertainty_m"))
+            )
         except (ValidationError, TypeError, ValueError) as exc:
             raise ValidationError(f"waypoint {i}: {exc}") from None
     return Waypoints(data["frame"], tuple(items))

@@ -178,6 +178,7 @@ def plan(
         metrics = trajectory_metrics(traj, world, robot, prepared, planned)
         legs = leg_provenance(world, planned)
         warnings.extend(_provenance_warnings(world, legs, robot))
+        warnings.extend(_uncertainty_warnings(waypoints, robot))
         marks = world.imagined_cells(traj.position) if world.has_imagined else None
         timing["metrics_s"] = time.perf_counter() - t2
     timing["plan_s"] = time.perf_counter() - t_start - timing.get("map_s", 0.0)
@@ -195,6 +196,24 @@ def plan(
         marks,
         tuple(legs),
     )
+
+
+def _uncertainty_warnings(waypoints: Waypoints, robot: RobotConfig) -> list[str]:
+    """One warning naming the waypoints whose stated bound (``uncertainty_m``, 95 %, from the
+    calibration) exceeds the clearance the planner keeps (radius + safety margin): the path
+    near them is only as good as the calibration. Waypoints without a bound say nothing."""
+    clearance = robot.radius + robot.planner.safety_margin
+    bounds = waypoints.uncertainties
+    over = np.flatnonzero(np.nan_to_num(bounds, nan=0.0) > clearance)
+    if not len(over):
+        return []
+    worst = int(over[np.argmax(bounds[over])])
+    names = ", ".join(str(int(i)) for i in over)
+    return [
+        f"waypoints {names}: the calibration states them only to within {bounds[worst]:.2f} m (95 %, "
+        f"waypoint {worst}), more than the {clearance:.2f} m clearance the planner keeps; re-measure or "
+        "widen the clearance where the path passes near obstacles"
+    ]
 
 
 def _provenance_warnings(world: PlanningMap, legs: list[LegProvenance], robot: RobotConfig) -> list[str]:

@@ -24,13 +24,14 @@ applied in this order by :mod:`tadreamer.sim.imagination`:
    ``1 + depth_noise · ε`` per pixel.
 5. **The route** (the reported camera centres) is tied to the depth by default (``route =
    "tied"``): a reconstruction's depth and poses come from one network, so the route gets the
-   same linear error as the depth, ``ĉ = D · A · c`` with ``D = g · diag(1, 1/focal_error,
-   1/focal_error)`` (start axes): the focal error's lateral and vertical factor, and ``g`` the
-   depth warp's factor ``(d*/d_ref)^(γ−1)`` at frame 0's median imagined depth ``d*``
-   (:meth:`Distortion.route_factor`). A calibration that recovers the depth's linear part
-   therefore recovers the route's, up to the residuals. ``route = "independent"`` (the
-   ``independent`` preset, the model before issue 21) moves the camera centres with ``A`` alone,
-   so the FoV error and the warp's scale are errors of the depth that the route does not share.
+   same global and per-axis linear error as the depth, ``ĉ = D · A · c`` with ``D = diag(1,
+   1/focal_error, 1/focal_error)`` (start axes: the focal error's lateral and vertical factor,
+   :meth:`Distortion.route_factor`). The depth warp is neutral at ``d_ref``, so its linear part
+   there is the identity; beyond that it is the depth's non-linear residual, like the smooth
+   depth field. A calibration that recovers the depth's linear part therefore recovers the
+   route's, up to the residuals. ``route = "independent"`` (the ``independent`` preset, the
+   model before issue 21) moves the camera centres with ``A`` alone, so the FoV error is an
+   error of the depth that the route does not share.
 6. **Pose noise** on the reported camera-to-camera-0 transforms (frame 0 exact), independent of
    the depth: drift growing with the distance from camera 0, and rotation jitter.
 
@@ -245,16 +246,14 @@ class Distortion:
         """A⁻¹ = R · diag(1/scale): the ideal calibration (imagined → metric)."""
         return self.rotation @ np.diag(1.0 / self.scale)
 
-    def route_factor(self, depth_star: float) -> FloatArray:
+    def route_factor(self) -> FloatArray:
         """D (3,) along ``start`` axes: the reported route is ``D · A · c`` (step 5 of the module
-        docstring). Tied: ``g · (1, 1/focal_error, 1/focal_error)`` with ``g = (d*/d_ref)^(γ−1)``,
-        the depth warp's factor at ``depth_star`` (frame 0's median imagined depth); ones when
-        the route is independent. A depth that is not finite and positive counts as d_ref (g = 1)."""
+        docstring). Tied: ``(1, 1/focal_error, 1/focal_error)``, the lateral and vertical factor
+        the focal error gives the depth (the warp is neutral at d_ref); ones when the route is
+        independent."""
         if self.route == "independent":
             return np.ones(3)
-        d = float(depth_star) if math.isfinite(depth_star) and depth_star > 0 else self.depth_reference
-        g = (d / self.depth_reference) ** (self.depth_gamma - 1.0)
-        return g * np.array([1.0, 1.0 / self.focal_error, 1.0 / self.focal_error])
+        return np.array([1.0, 1.0 / self.focal_error, 1.0 / self.focal_error])
 
     def warp_depth(self, depth: ArrayLike) -> FloatArray:
         """d̃ = d_ref · (d / d_ref)^γ (zeros stay zero)."""
@@ -338,7 +337,7 @@ def _paper_magnitude() -> DistortionConfig:
 
 def _independent_route() -> DistortionConfig:
     """The default's error model with the route untied from the depth (the model before issue 21):
-    the camera centres move with ``A`` only, so the FoV error and the warp's scale are errors of
+    the camera centres move with ``A`` only, so the FoV error is an error of
     the depth the route does not share. A stress case for the waypoints."""
     return replace(DistortionConfig(), route="independent")
 

@@ -512,7 +512,7 @@ def simulate_candidate(
     # 2. Render the sampled frames and turn them into what a reconstruction model reports.
     times = cfg.sample_times
     views = [render_at(float(t)) for t in times]
-    route_linear = np.diag(dist.route_factor(_median_depth(views[0][0].depth))) @ dist.linear
+    route_linear = np.diag(dist.route_factor()) @ dist.linear
     recon = _reported_reconstruction(views, times, dist, cfg.camera.intrinsics, route_linear)
     # 3. Optionally the whole clip, reusing the sampled frames where the times coincide.
     frames = video_times = None
@@ -540,12 +540,6 @@ def simulate_candidate(
         video_path=path,
         route_linear=route_linear,
     )
-
-
-def _median_depth(depth: FloatArray) -> float:
-    """Median imagined depth of a view's valid pixels (the route's tie point; NaN when none)."""
-    valid = depth[depth > 0]
-    return float(np.median(valid)) if len(valid) else math.nan
 
 
 def _realise(

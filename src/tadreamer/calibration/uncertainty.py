@@ -1,0 +1,103 @@
+"""The bound stated on every calibrated point: the fit's own uncertainty, by a block jackknife.
+
+The pairs at the final map are not independent samples: the imagination's errors (depth warp,
+a smooth depth field, the FoV error) are smooth over the image, so neighbouring residuals share
+them, and a covariance from iid residuals (or an iid bootstrap) would shrink with the number of
+pairs and state centimetres where the map is off by decimetres. The pairs are therefore grouped
+into spatial blocks of the measured cloud (quantile bins of azimuth, elevation and range from
+the camera), and the delete-one-block jackknife of one Gauss–Newton step says how far the map
+moves when a part of the scene is left out: if the near ground asks for another scale than the
+far wall, the scale's variance shows it. Each deletion is a 9×9 solve on block sums of JᵀWJ and
+JᵀWr, so the whole estimate costs one pass over the pairs.
+
+:class:`~tadreamer.calibration_record.MapUncertainty` adds the extrapolation beyond the measured
+support and the route's own drift, and turns the covariance into a 95 % radius per point.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tadreamer.calibration.correspondences import PairSet
+from tadreamer.calibration.options import CalibrationOptions
+from tadreamer.calibration_record import MapUncertainty
+from tadreamer.frames import FloatArray
+from tadreamer.scaled_transform import ScaledTransform
+
+__all__ = ["block_jackknife_covariance", "estimate_uncertainty", "spatial_blocks"]
+
+#: Relative ridge on the information matrix, so a direction the pairs do not fix stays finite.
+_RIDGE = 1e-9
+#: Fewest pairs a block needs to count as one jackknife sample.
+_MIN_BLOCK_PAIRS = 10
+
+
+def estimate_uncertainty(
+    pairs: PairSet,
+    transform: ScaledTransform,
+    measured_points: FloatArray,
+    length: float,
+    options: CalibrationOptions,
+) -> MapUncertainty:
+    """The :class:`MapUncertainty` of ``transform`` from its final ``pairs`` (``length``: the
+    measured cloud's extent, m, which makes the translation block dimensionless)."""
+    blocks = spatial_blocks(pairs.target, options.uncertainty.blocks)
+    covariance = block_jackknife_covariance(pairs, transform, length, blocks)
+    ranges = np.linalg.norm(measured_points, axis=1)
+    support = float(np.percentile(ranges, 95.0)) if len(ranges) else 0.0
+    return MapUncertainty(
+        covariance,
+        length,
+        support,
+        options.uncertainty.beyond_support,
+        options.uncertainty.route_drift,
+    )
+
+
+def spatial_blocks(points: FloatArray, per_axis: int) -> NDArray[np.intp]:
+    """(N,) block index of each point: quantile bins of azimuth, elevation and range (``start``
+    frame, seen from the camera at the origin), ``per_axis`` bins each."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    coords = (
+        np.arctan2(p[:, 1], p[:, 0]),
+        np.arctan2(p[:, 2], np.hypot(p[:, 0], p[:, 1])),
+        np.linalg.norm(p, axis=1),
+    )
+    index = np.zeros(len(p), dtype=np.intp)
+    qs = np.linspace(0.0, 1.0, per_axis + 1)[1:-1]
+    for c in coords:
+        edges = np.quantile(c, qs) if len(c) else np.zeros(0)
+        index = index * per_axis + np.searchsorted(edges, c, side="right")
+    return index
+
+
+def block_jackknife_covariance(
+    pairs: PairSet, transform: ScaledTransform, length: float, blocks: NDArray[np.intp]
+) -> FloatArray:
+    """(9, 9) delete-one-block jackknife covariance of (log s, rotation vector, t / length).
+
+    Per block b, the Gauss–Newton step from ``transform`` on all pairs but b's,
+    δ_b = (H − H_b)⁻¹ (g − g_b), with H = Σ w·JᵀJ and g = Σ w·Jᵀr (r = target − mapped
+    source); the covariance is (B − 1)/B · Σ (δ_b − δ̄)(δ_b − δ̄)ᵀ. Zero with fewer than two
+    usable blocks (nothing to compare)."""
+    if len(pairs.weights) == 0:
+        return np.zeros((9, 9))
+    J = transform.jacobian(pairs.source, max(length, 1e-12))
+    r = pairs.target - transform.apply(pairs.source)
+    w = pairs.weights
+    _, block, counts = np.unique(blocks, return_inverse=True, return_counts=True)
+    n_blocks = len(counts)
+    H_b = np.zeros((n_blocks, 9, 9))
+    g_b = np.zeros((n_blocks, 9))
+    np.add.at(H_b, block, np.einsum("n,nij,nik->njk", w, J, J))
+    np.add.at(g_b, block, np.einsum("n,nij,ni->nj", w, J, r))
+    usable = counts >= _MIN_BLOCK_PAIRS
+    if usable.sum() < 2:
+        return np.zeros((9, 9))
+    H, g = H_b.sum(axis=0), g_b.sum(axis=0)
+    ridge = _RIDGE * max(float(np.trace(H)) / 9.0, 1e-300) * np.eye(9)
+    steps = np.linalg.solve(H[None] - H_b[usable] + ridge, (g[None] - g_b[usable])[..., None])[..., 0]
+    deviation = steps - steps.mean(axis=0)
+    k = len(steps)
+    return (k - 1) / k * deviation.T @ deviation
