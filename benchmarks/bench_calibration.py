@@ -5,7 +5,8 @@
 
 Accuracy: ``--cases`` seeded cases from :func:`tadreamer.sim.fixtures.calibration_cases.make_case` (per-axis
 scales in 0.6–1.8, rotation up to 10°, translation up to 0.5 m, 1 % depth noise, 20 % outliers,
-the sensor seeing 30–90 % of the imagined cloud), every method on the same cases.
+the sensor seeing 30–90 % of the imagined cloud), every method on the same cases; with the share
+of waypoints whose true error lies within their stated bound (``uncertainty_m``, issue 21).
 Speed: ``ours`` on 200k imagined / 100k measured points against Open3D's
 point-to-point ICP with scaling (30 iterations) on the same clouds, in the same run (Open3D is
 the optional ``bench`` extra; skipped with a message when missing). Memory: peak traced
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tadreamer.calibration import calibrate, list_methods
+from tadreamer.calibration import CalibrationOptions, UncertaintyOptions, calibrate, list_methods
 from tadreamer.scaled_transform import rotation_angle
 from tadreamer.sim.fixtures.calibration_cases import make_case
 from tadreamer.types import PointCloud
@@ -36,15 +37,25 @@ from tadreamer.types import PointCloud
 TARGETS = {"scale_percent": 2.0, "rotation_deg": 0.5, "translation_cm": 3.0}
 
 
+#: The synthetic cases' imagined route is the true one distorted exactly like the cloud, so the
+#: stated bounds are measured on the map's uncertainty alone (no route drift to state).
+EXACT_ROUTE = CalibrationOptions(uncertainty=UncertaintyOptions(route_drift=0.0))
+
+
 def accuracy(cases: int, size: int, methods: list[str]) -> dict[str, dict[str, float]]:
-    """Per method: medians and 90th percentiles of the errors over ``cases`` seeded cases."""
+    """Per method: medians and 90th percentiles of the errors over ``cases`` seeded cases, and how
+    the stated waypoint bounds (``uncertainty_m``) hold."""
     rows: dict[str, list[tuple[float, ...]]] = {m: [] for m in methods}
+    bounds: dict[str, list[tuple[float, float]]] = {m: [] for m in methods}
     overlaps = []
     for seed in range(cases):
         case = make_case(seed, n_imagined=size, n_measured=size // 2)
         overlaps.append(case.overlap)
         for method in methods:
-            cal = calibrate(case.imagined, case.measured, case.image_hfov, method=method)
+            cal = calibrate(case.imagined, case.measured, case.image_hfov, method=method, options=EXACT_ROUTE)
+            calibrated = cal.apply_waypoints(case.waypoints)
+            off = np.linalg.norm(calibrated.positions - case.true_waypoints.positions, axis=1)[1:]
+            bounds[method] += list(zip(off, calibrated.uncertainties[1:], strict=True))
             scale_err = np.abs(cal.scale / case.truth.scale - 1.0) * 100.0
             rot = math.degrees(rotation_angle(cal.rotation @ case.truth.rotation.T))
             trans = float(np.linalg.norm(cal.translation - case.truth.translation)) * 100.0
@@ -71,6 +82,7 @@ def accuracy(cases: int, size: int, methods: list[str]) -> dict[str, dict[str, f
             "cases_over_5_percent_scale_error_unflagged": float(
                 np.mean((a[:, :3].max(axis=1) > 5.0) & (a[:, 7] == 0))
             ),
+            **_coverage(np.array(bounds[method])),
         }
     summary["_cases"] = {
         "count": cases,
@@ -79,6 +91,18 @@ def accuracy(cases: int, size: int, methods: list[str]) -> dict[str, dict[str, f
         "overlap_max": max(overlaps),
     }
     return summary
+
+
+def _coverage(pairs: np.ndarray) -> dict[str, float]:
+    """(error, bound) per waypoint → the share within its bound and the median bound and error."""
+    if not len(pairs) or not np.isfinite(pairs[:, 1]).any():
+        return {}
+    err, bound = pairs[:, 0], pairs[:, 1]
+    return {
+        "waypoints_within_bound": float(np.mean(err <= bound)),
+        "waypoint_bound_median_m": float(np.median(bound)),
+        "waypoint_error_median_m": float(np.median(err)),
+    }
 
 
 def speed(repeats: int, seeds: tuple[int, ...] = (4, 5, 6)) -> dict[str, object]:
@@ -182,8 +206,8 @@ def _print_accuracy(summary: dict[str, dict[str, float]]) -> None:
     )
     print("| method | per-axis scale err median (p90) % | rotation median ° | translation median cm | "
           "cases meeting all targets | cases with warnings | must not use | > 5 % unflagged | "
-          "time median s |")  # fmt: skip
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "time median s | waypoints within bound | median bound / error mm |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for method, s in summary.items():
         if method.startswith("_"):
             continue
@@ -193,7 +217,9 @@ def _print_accuracy(summary: dict[str, dict[str, float]]) -> None:
             f"{100 * s['cases_meeting_all_targets']:.0f}% | {100 * s['cases_with_warnings']:.0f}% | "
             f"{100 * s['cases_must_not_use']:.0f}% | "
             f"{100 * s['cases_over_5_percent_scale_error_unflagged']:.0f}% | "
-            f"{s['time_median_s']:.2f} |"
+            f"{s['time_median_s']:.2f} | {100 * s.get('waypoints_within_bound', math.nan):.0f}% | "
+            f"{1000 * s.get('waypoint_bound_median_m', math.nan):.0f} / "
+            f"{1000 * s.get('waypoint_error_median_m', math.nan):.0f} |"
         )
 
 

@@ -183,7 +183,8 @@ class MapUncertainty:
       propagated through the map's Jacobian at the point: √(χ²₃,₉₅ · λ_max(J·Σ·Jᵀ));
     - extrapolation: a point farther from the camera than the measured cloud reaches
       (``support_m``, the 95th percentile of the measured ranges) inherits the scale's
-      uncertainty times its distance beyond it: z₉₅ · (σ_log s + ``beyond_support``) · (‖q‖ − support);
+      uncertainty times its distance beyond it: z₉₅ · (σ_s(q) + ``beyond_support``) · (‖q‖ − support),
+      σ_s(q) the log-scale 1σ along the point's direction (:meth:`axis_sigma`);
     - the imagined route's own error, which no calibration removes (pose drift of the
       reconstruction): ``route_drift`` × ‖q‖ (a 95 % radius per metre from camera 0).
     """
@@ -212,14 +213,23 @@ class MapUncertainty:
         """The largest 1σ of a log-scale (relative scale uncertainty) in the covariance."""
         return float(math.sqrt(max(float(np.linalg.eigvalsh(self.covariance[:3, :3])[-1]), 0.0)))
 
+    def axis_sigma(self, directions: ArrayLike) -> FloatArray:
+        """(N,) relative 1σ of the scale along each direction (N, 3): √(uᵀ·Σ_log s·u) with u the
+        unit direction's absolute components (a z-scale known poorly barely moves a level route)."""
+        d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        u = np.abs(d) / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        return np.sqrt(np.clip(np.einsum("ni,ij,nj->n", u, self.covariance[:3, :3], u), 0.0, None))
+
     def radius(self, transform: ScaledTransform, points: ArrayLike) -> FloatArray:
         """(N,) 95 % radius (m) of the calibrated positions of imagined ``start`` points (N, 3)."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         J = transform.jacobian(p, max(self.length, 1e-12))
         cov = np.einsum("nij,jk,nlk->nil", J, self.covariance, J)
         fit = CHI2_3_95 * np.clip(np.linalg.eigvalsh(cov)[:, -1], 0.0, None)
-        distance = np.linalg.norm(transform.apply(p), axis=1)
-        beyond = Z_95 * (self.scale_sigma + self.beyond_support) * np.maximum(distance - self.support_m, 0.0)
+        q = transform.apply(p)
+        distance = np.linalg.norm(q, axis=1)
+        outside = np.maximum(distance - self.support_m, 0.0)
+        beyond = Z_95 * (self.axis_sigma(q) + self.beyond_support) * outside
         route = self.route_drift * distance
         return np.sqrt(fit + beyond**2 + route**2)
 

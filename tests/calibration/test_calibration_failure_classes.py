@@ -10,69 +10,20 @@ no such preset).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 from tadreamer.calibration import CalibrationOptions, calibrate
-from tadreamer.rays import RayGrid
-from tadreamer.scaled_transform import ScaledTransform
 from tadreamer.sim.distortion import Distortion, distortion_preset
-from tadreamer.sim.fixtures.calibration_cases import make_case, sample_rectangles
+from tadreamer.sim.fixtures.calibration_cases import make_case, staircase_case
 from tadreamer.sim.scenarios import get_scenario
-
-
-def _staircase(steps: int = 10, run: float = 0.28, rise: float = 0.17, width: float = 1.4):
-    """Ground 0.25 m below the camera, ``steps`` equal steps from 1 m ahead, two side walls:
-    rectangles (origins, u, v) in ``start``."""
-    x0, z0 = 1.0, -0.25
-    origins, us, vs = [[-0.5, -width / 2, z0]], [[x0 + 0.5, 0, 0]], [[0, width, 0]]
-    for k in range(steps):
-        x, z = x0 + k * run, z0 + k * rise
-        origins += [[x, -width / 2, z], [x, -width / 2, z + rise]]  # riser, tread
-        us += [[0, 0, rise], [run, 0, 0]]
-        vs += [[0, width, 0], [0, width, 0]]
-    for y in (-width / 2, width / 2):
-        origins.append([-0.5, y, z0])
-        us.append([x0 + steps * run + 0.5, 0, 0])
-        vs.append([0, 0, 2.5])
-    return np.array(origins, float), np.array(us, float), np.array(vs, float)
-
-
-def _staircase_case(seed: int, scale: list[float]):
-    """A 70° × 55° sensor at the origin sees the front faces within 5 m; the imagined cloud holds
-    every face (the robot climbs), divided by ``scale``."""
-    rng = np.random.default_rng(seed)
-    rects = _staircase()
-    grid = RayGrid.from_degrees(0.3)
-    zbuffer = grid.nearest_range_image(sample_rectangles(rects, 200_000, rng))
-    half_h, half_v = math.radians(35.0), math.radians(27.5)
-
-    def seen(p: np.ndarray) -> np.ndarray:
-        nearest, r = grid.lookup(zbuffer, p)
-        ahead = p[:, 0] > 1e-3
-        x = np.where(ahead, p[:, 0], 1.0)
-        inside = (np.abs(p[:, 1] / x) <= math.tan(half_h)) & (np.abs(p[:, 2] / x) <= math.tan(half_v))
-        return ahead & inside & (r <= 5.0) & (r <= nearest * 1.03 + 0.02)
-
-    measured = sample_rectangles(rects, 60_000, rng)
-    measured = measured[seen(measured)][:6000]
-    measured = measured * (1 + 0.005 * rng.standard_normal((len(measured), 1)))
-    imagined = sample_rectangles(rects, 12_000, rng)
-    imagined = imagined[imagined[:, 0] > 0.2]
-    imagined = imagined * (1 + 0.01 * rng.standard_normal((len(imagined), 1)))
-    truth = ScaledTransform(np.asarray(scale), np.eye(3), np.zeros(3))
-    camera_hfov = 2 * half_h
-    image_hfov = 2 * math.atan(math.tan(half_h) * truth.scale[0] / truth.scale[1])
-    return imagined / truth.scale, measured, truth, image_hfov, camera_hfov
 
 
 @pytest.mark.slow
 def test_a_staircase_of_repeated_steps_keeps_its_scale():
     """Steps repeat every 0.28 m × 0.17 m: a map that puts step k on step k + 1 is a local
     minimum of point-to-point ICP. Ours lands within 2 % of the truth, with no warning."""
-    imagined, measured, truth, image_hfov, camera_hfov = _staircase_case(0, [1.3, 1.25, 1.35])
+    imagined, measured, truth, image_hfov, camera_hfov = staircase_case(0, [1.3, 1.25, 1.35])
     cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov)
     assert np.max(np.abs(cal.scale / truth.scale - 1.0)) < 0.02, cal.scale
     assert not cal.must_not_use

@@ -474,9 +474,10 @@ class UncertaintyOptions(_Record):
         "imagination's depth warp is not linear, so the scale fitted on what was measured drifts past it",
     )
     route_drift: float = _opt(
-        0.05,
-        "the imagined route's own error no calibration removes (the reconstruction's pose drift), as a "
-        "95 % radius per metre from the first camera; 0 states the map's uncertainty alone",
+        0.10,
+        "the imagined route's own error no calibration removes (the reconstruction's pose drift and how far "
+        "its route's scale strays from its depth's), as a 95 % radius per metre from the first camera; "
+        "0 states the map's uncertainty alone",
     )
 
     def __post_init__(self) -> None:

@@ -25,10 +25,12 @@ from tadreamer.calibration_record import MapUncertainty
 from tadreamer.frames import FloatArray
 from tadreamer.scaled_transform import ScaledTransform
 
-__all__ = ["block_jackknife_covariance", "estimate_uncertainty", "spatial_blocks"]
+__all__ = ["block_jackknife_covariance", "design_covariance", "estimate_uncertainty", "spatial_blocks"]
 
 #: Relative ridge on the information matrix, so a direction the pairs do not fix stays finite.
 _RIDGE = 1e-9
+#: Prior 1σ on every parameter (log-scale, rad, t / length): about the stage-2 factor bounds [0.5, 2].
+_PRIOR_SIGMA = 0.35
 #: Fewest pairs a block needs to count as one jackknife sample.
 _MIN_BLOCK_PAIRS = 10
 
@@ -44,6 +46,7 @@ def estimate_uncertainty(
     measured cloud's extent, m, which makes the translation block dimensionless)."""
     blocks = spatial_blocks(pairs.target, options.uncertainty.blocks)
     covariance = block_jackknife_covariance(pairs, transform, length, blocks)
+    covariance = covariance + design_covariance(pairs, transform, length, blocks)
     ranges = np.linalg.norm(measured_points, axis=1)
     support = float(np.percentile(ranges, 95.0)) if len(ranges) else 0.0
     return MapUncertainty(
@@ -70,6 +73,28 @@ def spatial_blocks(points: FloatArray, per_axis: int) -> NDArray[np.intp]:
         edges = np.quantile(c, qs) if len(c) else np.zeros(0)
         index = index * per_axis + np.searchsorted(edges, c, side="right")
     return index
+
+
+def design_covariance(
+    pairs: PairSet, transform: ScaledTransform, length: float, blocks: NDArray[np.intp]
+) -> FloatArray:
+    """(9, 9) σ²·(H + σ²/σ₀²·I)⁻¹ / B: the least-squares covariance with the residual variance
+    σ² (weighted mean squared pair distance) and as many independent samples as there are
+    blocks B (neighbouring residuals share the imagination's smooth errors, so the pairs do
+    not count one by one), under a prior σ₀ = ``_PRIOR_SIGMA`` on every parameter that keeps a
+    direction the pairs do not fix (an unobservable axis) large but finite. H is the weighted
+    mean JᵀJ. The jackknife alone misses a bias the blocks share (pairing a noisy surface with
+    its nearest neighbours biases the scale by about the residual level on every block)."""
+    w = pairs.weights
+    total = float(np.sum(w))
+    if len(w) == 0 or total <= 0:
+        return np.zeros((9, 9))
+    J = transform.jacobian(pairs.source, max(length, 1e-12))
+    H = np.einsum("n,nij,nik->jk", w, J, J) / total
+    variance = float(np.sum(w * np.sum((pairs.target - transform.apply(pairs.source)) ** 2, axis=1))) / total
+    n_blocks = max(len(np.unique(blocks)), 1)
+    prior = variance / _PRIOR_SIGMA**2 * np.eye(9)
+    return variance / n_blocks * np.linalg.inv(H + prior)
 
 
 def block_jackknife_covariance(

@@ -161,6 +161,18 @@ def _print_table2(result: Table2Result, run: str, where: str) -> None:
     )
     err, dz = result.waypoint_mean("ours")
     console.print(f"ours: mean waypoint error {err:.3f} m, mean |dz| {dz:.3f} m")
+    console.print(
+        f"reference, route oracle (the true route's best linear map): mean waypoint error "
+        f"{result.route_oracle_waypoint_mean():.3f} m; linear oracle (frame 0's depth): "
+        f"{result.oracle_waypoint_mean():.3f} m"
+    )
+    cover = result.waypoint_coverage("ours")
+    if cover.get("waypoints"):
+        console.print(
+            f"ours' stated bounds (uncertainty_m, 95 %): {100 * cover['covered']:.0f}% of "
+            f"{cover['waypoints']} waypoints within their bound; median bound "
+            f"{cover['median_bound_m']:.3f} m, median error {cover['median_error_m']:.3f} m"
+        )
     console.print(f"{result.machine}; {where}; {result.seconds:.0f} s")
 
 
