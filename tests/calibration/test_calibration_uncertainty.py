@@ -95,12 +95,18 @@ def test_spatial_blocks_split_the_pairs_into_equal_quantile_bins():
 @pytest.mark.parametrize("scale", [[1.3, 1.25, 1.35], [0.8, 0.85, 0.7]])
 def test_a_staircase_of_repeated_steps_is_flagged_or_bounded(scale):
     """Repeated steps are the known silent failure of issue 13 (a map that puts step k on step
-    k + 1 is a local minimum): whatever the fit does, each waypoint up the stairs is either within
-    its stated bound or the result carries a voiding warning."""
+    k + 1 is a local minimum; the held-out real staircase was off by 18.5 % with no warning).
+    Whatever the fit does, a waypoint up the stairs that is off by more than 5 cm (a step is
+    28 cm deep) lies within its stated bound, or the result carries a voiding warning. (These
+    clean clouds calibrate within about 3 cm, so the case pins the bound's form, not a rescue.)"""
     imagined, measured, truth, image_hfov, camera_hfov = staircase_case(1, scale)
     cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov, options=EXACT_ROUTE)
     true_route = staircase_route()
     imagined_route = (true_route - truth.translation) @ truth.rotation / truth.scale
     wps = cal.apply_waypoints(Waypoints.from_arrays("start", np.arange(len(true_route)), imagined_route))
-    errors = np.linalg.norm(wps.positions - true_route, axis=1)
-    assert cal.must_not_use or np.all(errors <= wps.uncertainties), (errors, wps.uncertainties)
+    errors, bounds = np.linalg.norm(wps.positions - true_route, axis=1), wps.uncertainties
+    assert np.all(np.isfinite(bounds)) and np.all(bounds > 0)
+    silent = (errors > 0.05) & (errors > bounds)
+    assert cal.must_not_use or not silent.any(), (errors, bounds)
+    # the bound grows up the stairs, beyond the measured steps' reach (the top is at 3.7 m)
+    assert bounds[-1] > bounds[len(bounds) // 2]

@@ -95,3 +95,12 @@ def test_benchmark_end_to_end_on_a_small_scenario():
     assert run.oracle_waypoint_error_m < 0.3 * raw.waypoint_error_m
     assert data["linear_oracle_waypoint_mean_m"] == pytest.approx(run.oracle_waypoint_error_m)
     assert "linear oracle" in result.to_markdown() and "waypoint error" in result.to_markdown()
+    # the route oracle (issue 21): the true route's best linear map, a floor for any map of the
+    # route; with only linear errors and no pose noise it inverts the route exactly
+    assert run.route_oracle_waypoint_error_m < 1e-6
+    assert data["route_oracle_waypoint_mean_m"] == pytest.approx(run.route_oracle_waypoint_error_m)
+    # every calibrated waypoint states its bound, and here the bound holds
+    assert len(ours.waypoint_bounds_m) == len(ours.waypoint_errors_m) == 10
+    assert ours.waypoint_bound_m == max(ours.waypoint_bounds_m)
+    assert all(e <= b for e, b in zip(ours.waypoint_errors_m, ours.waypoint_bounds_m, strict=True))
+    assert data["waypoint_coverage"]["ours"]["covered"] == 1.0

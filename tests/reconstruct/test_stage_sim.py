@@ -27,12 +27,14 @@ from tadreamer.reconstruct import (
     write_reconstruct_outputs,
 )
 from tadreamer.sim.camera import CameraConfig
+from tadreamer.sim.distortion import distortion_preset
 from tadreamer.sim.imagination import ImaginationConfig, simulate_candidate
 from tadreamer.sim.scenarios import get_scenario
 from tadreamer.sim.sidecar import CandidateSpec, render_candidate
 
 CONFIG = ImaginationConfig(camera=CameraConfig(width=64, height=48, hfov_deg=80.0), fps=4.0)
-SPEC = CandidateSpec("kfc", seed=1, failures=("moving-object",), config=CONFIG)
+#: The route untied from the depth (the model the figures were pinned under, before issue 21 tied them).
+SPEC = CandidateSpec("kfc", seed=1, failures=("moving-object",), distortion="independent", config=CONFIG)
 #: (stride, points, coordinate sums, rgb sum, confidence sum, frame index sum) before the move.
 PINNED = [
     (
@@ -75,7 +77,8 @@ def test_sim_round_trip_equals_the_simulator_before_the_move(sim_video, pinned):
     # bit-identical to fusing the simulator's own reconstruction in this process …
     direct = fuse_reconstruction(
         simulate_candidate(
-            get_scenario("kfc"), seed=1, failures=["moving-object"], config=CONFIG
+            get_scenario("kfc"), seed=1, failures=["moving-object"], config=CONFIG,
+            distortion=distortion_preset("independent"),
         ).reconstruction,
         stride=stride,
     )

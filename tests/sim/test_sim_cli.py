@@ -84,5 +84,11 @@ def test_bench_calibration_cli_writes_json_and_markdown(tmp_path):
     data = json.loads(out_json.read_text())
     assert [c["method"] for c in data["cells"]] == ["raw", "ours"] and data["source"] == "sim"
     assert "| red-box-1 |" in out_md.read_text()
+    # issue 21's contract: the route oracle beside the linear one, a bound per cell, the tied default
+    assert data["route_oracle_waypoint_mean_m"] > 0 and data["linear_oracle_waypoint_mean_m"] > 0
+    assert data["config"]["distortion"]["ranges"]["route"] == "tied"
+    for cell in data["cells"]:
+        assert cell["waypoint_bound_m"] == pytest.approx(max(cell["waypoint_bounds_m"]))
+        assert len(cell["waypoint_bounds_m"]) == len(cell["waypoint_errors_m"]) > 0
     bad = runner.invoke(app, ["bench", "calibration", "--methods", "raw,magic"])
     assert bad.exit_code == 1 and "unknown methods ['magic']" in bad.output
