@@ -18,7 +18,7 @@ from tadreamer.types import PointCloud, Waypoints
 
 runner = CliRunner()
 KEYS = {"method", "scale", "rotation", "translation", "stage1", "rmse", "overlap", "iterations",
-        "converged", "warnings", "timing", "waypoints", "options", "seed"}  # fmt: skip
+        "converged", "warnings", "timing", "waypoints", "options", "seed", "uncertainty"}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +55,9 @@ def test_calibrate_writes_the_contract(files):
     assert wps.frame.value == "start" and wps.modes == source.modes and len(wps) == len(source)
     q = (source.positions * data["scale"]) @ np.array(data["rotation"]).T + data["translation"]
     assert np.allclose(wps.positions, q)
+    # issue 21: every calibrated waypoint states its 95 % bound, the record it comes from is kept
+    bounds = [w["uncertainty_m"] for w in data["waypoints"]["waypoints"]]
+    assert all(b > 0 for b in bounds) and data["uncertainty"]["support_m"] > 0
     assert "ours: scale" in r.output
     assert data["seed"] == 0 and data["options"] == CalibrationOptions().to_dict()
     back = read_calibration(out)  # the io reader gives the same result and waypoints back

@@ -24,7 +24,7 @@ from tadreamer.calibration.registry import get_method
 from tadreamer.calibration.result import Calibration, Stage1Result
 from tadreamer.calibration.seeds import Stream, generator
 from tadreamer.calibration.settings import IcpSettings
-from tadreamer.calibration.uncertainty import estimate_uncertainty
+from tadreamer.calibration.uncertainty import estimate_uncertainty, warned_axes
 from tadreamer.calibration_record import CalibrationWarning, MapUncertainty, WarningCode
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray, Frame
@@ -88,7 +88,7 @@ def calibrate(
         outcome = strategy.solve(problem, callback)
         rmse, overlap, inlier, pairs = _quality(problem, outcome.transform)
         uncertainty = estimate_uncertainty(
-            pairs, outcome.transform, prepared.points, prepared.extent, options
+            pairs, outcome.transform, prepared.points, prepared.extent, options, warned_axes(outcome.warnings)
         )
     warnings += list(outcome.warnings)
     warnings += _bound_warnings(outcome, options)

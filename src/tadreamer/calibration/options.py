@@ -480,9 +480,17 @@ class UncertaintyOptions(_Record):
         "0 states the map's uncertainty alone",
     )
 
+    weak_axis_sigma: float = _opt(
+        0.35,
+        "log-scale 1σ added for a scale axis the method could not observe (unobservable-axis: kept at its "
+        "stage-1 value, which nothing measured checks), along the valley that keeps the matched points put; "
+        "0.35 ≈ stage 2's factor bounds [0.5, 2] as ±2σ",
+    )
+
     def __post_init__(self) -> None:
         self._integers({"blocks": 2})
-        self._numbers(("beyond_support", "route_drift"))
+        self._numbers(("beyond_support", "route_drift", "weak_axis_sigma"))
+        self._within("weak_axis_sigma", 0.0, math.inf, closed_low=True, closed_high=False)
         self._within("beyond_support", 0.0, math.inf, closed_low=True, closed_high=False)
         self._within("route_drift", 0.0, math.inf, closed_low=True, closed_high=False)
 

@@ -12,20 +12,37 @@ JᵀWr, so the whole estimate costs one pass over the pairs.
 
 :class:`~tadreamer.calibration_record.MapUncertainty` adds the extrapolation beyond the measured
 support and the route's own drift, and turns the covariance into a 95 % radius per point.
+A scale axis the method could not observe (``unobservable-axis``: kept at its stage-1 value) adds
+``uncertainty.weak_axis_sigma`` as the 1σ of its log-scale along the valley the pairs cannot see
+(:func:`weak_axis_covariance`): on the synthetic cases such locked axes were off by up to a
+third, with nothing measured to say so.
 """
 
 from __future__ import annotations
+
+import re
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tadreamer.calibration.correspondences import PairSet
 from tadreamer.calibration.options import CalibrationOptions
-from tadreamer.calibration_record import MapUncertainty
+from tadreamer.calibration_record import CalibrationWarning, MapUncertainty, WarningCode
 from tadreamer.frames import FloatArray
 from tadreamer.scaled_transform import ScaledTransform
 
-__all__ = ["block_jackknife_covariance", "design_covariance", "estimate_uncertainty", "spatial_blocks"]
+__all__ = [
+    "block_jackknife_covariance",
+    "design_covariance",
+    "estimate_uncertainty",
+    "spatial_blocks",
+    "warned_axes",
+    "weak_axis_covariance",
+]
+
+#: How both unobservable-axis messages name their axis.
+_AXIS_NAMED = re.compile(r"the ([xyz]) scale")
 
 #: Relative ridge on the information matrix, so a direction the pairs do not fix stays finite.
 _RIDGE = 1e-9
@@ -41,12 +58,18 @@ def estimate_uncertainty(
     measured_points: FloatArray,
     length: float,
     options: CalibrationOptions,
+    weak: NDArray[np.bool_] | None = None,
 ) -> MapUncertainty:
     """The :class:`MapUncertainty` of ``transform`` from its final ``pairs`` (``length``: the
-    measured cloud's extent, m, which makes the translation block dimensionless)."""
+    measured cloud's extent, m, which makes the translation block dimensionless; ``weak`` (3,):
+    the scale axes the method could not observe, see :func:`warned_axes`)."""
+    weak = np.zeros(3, dtype=bool) if weak is None else weak
     blocks = spatial_blocks(pairs.target, options.uncertainty.blocks)
     covariance = block_jackknife_covariance(pairs, transform, length, blocks)
     covariance = covariance + design_covariance(pairs, transform, length, blocks)
+    covariance = covariance + weak_axis_covariance(
+        pairs, transform, length, weak, options.uncertainty.weak_axis_sigma
+    )
     ranges = np.linalg.norm(measured_points, axis=1)
     support = float(np.percentile(ranges, 95.0)) if len(ranges) else 0.0
     return MapUncertainty(
@@ -56,6 +79,37 @@ def estimate_uncertainty(
         options.uncertainty.beyond_support,
         options.uncertainty.route_drift,
     )
+
+
+def weak_axis_covariance(
+    pairs: PairSet, transform: ScaledTransform, length: float, weak: NDArray[np.bool_], sigma: float
+) -> FloatArray:
+    """(9, 9) Σ σ²·v·vᵀ over the ``weak`` scale axes k, v the valley the pairs cannot see: log s_k
+    changes by 1 while t follows so the pairs' centroid stays put (δt = −R·e_k·s_k·c̄_k). A view of
+    mostly ground fixes where the ground is (s_z·ĥ + t_z), not s_z: a waypoint above it then
+    moves by δ log s_z times its height above the matched points."""
+    out = np.zeros((9, 9))
+    w = pairs.weights
+    if len(w) == 0 or float(np.sum(w)) <= 0 or sigma <= 0:
+        return out
+    centroid = np.sum(w[:, None] * pairs.source, axis=0) / float(np.sum(w))
+    for k in np.flatnonzero(np.asarray(weak, dtype=bool)):
+        v = np.zeros(9)
+        v[k] = 1.0
+        v[6:] = -transform.rotation[:, k] * transform.scale[k] * centroid[k] / max(length, 1e-12)
+        out += sigma**2 * np.outer(v, v)
+    return out
+
+
+def warned_axes(warnings: Sequence[CalibrationWarning]) -> NDArray[np.bool_]:
+    """(3,) the scale axes an ``unobservable-axis`` warning of the method names (both of its
+    tests say "the <axis> scale"): kept at the stage-1 value, which nothing measured checks."""
+    out = np.zeros(3, dtype=bool)
+    for w in warnings:
+        if w.code is WarningCode.UNOBSERVABLE_AXIS:
+            for match in _AXIS_NAMED.finditer(w.message):
+                out["xyz".index(match.group(1))] = True
+    return out
 
 
 def spatial_blocks(points: FloatArray, per_axis: int) -> NDArray[np.intp]:

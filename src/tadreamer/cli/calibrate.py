@@ -45,7 +45,8 @@ _HELP = "\n\n".join(
         "Stage 1 fixes κ (from --camera-hfov, else from the measured cloud's angular coverage), stage 2 "
         "refines all three scales.",
         "The JSON also records the options and the seed used (--options, --seed), the warnings (each "
-        "with a code) and the calibrated --waypoints. With --strict a warning whose code voids the "
+        "with a code) and the calibrated --waypoints, each with its stated bound uncertainty_m (a 95 % "
+        "radius in metres, [uncertainty] in --options). With --strict a warning whose code voids the "
         "result (low overlap, too few points, a scale at its bound, …) is an error and nothing is "
         "written.",
     ]
