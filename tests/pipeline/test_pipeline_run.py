@@ -61,6 +61,9 @@ def test_calibration_works_in_start_and_the_plan_in_world(tiny):
     assert start.frame is Frame.START and world.frame is Frame.WORLD
     expected = start.positions @ obs.T_world_start[:3, :3].T + obs.T_world_start[:3, 3]
     np.testing.assert_allclose(world.positions, expected, atol=1e-9)
+    # issue 21: the calibrated waypoints state their bound, and the rigid move to world keeps it
+    assert np.all(start.uncertainties > 0)
+    np.testing.assert_array_equal(world.uncertainties, start.uncertainties)
     assert not np.allclose(obs.T_world_start, np.eye(4))  # the scenario's start is not the world origin
     doc = read_trajectory(tiny.run / "plan" / "trajectory.json")
     # the trajectory starts where the robot stands: the world position of the first camera
