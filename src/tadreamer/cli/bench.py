@@ -42,8 +42,10 @@ def calibration_command(
         typer.Option(
             "--distortion",
             help="Imagination error preset: 'default' (realistic: scale, tilt, FoV error, zoom creep, depth "
-            "warp, noise, hallucinated or vanished objects), 'paper' (the default with a depth scale several "
-            "times off, like the paper's raw DA3), 'linear' (only the invertible part), 'none'.",
+            "warp, noise, hallucinated or vanished objects; the route shares the depth's linear error), "
+            "'independent' (the default with the route on the world's linear map alone, the model before "
+            "issue 21), 'paper' (the default with a depth scale several times off, like the paper's raw "
+            "DA3), 'linear' (only the invertible part), 'none'.",
         ),
     ] = "default",
     seed: Annotated[
@@ -159,6 +161,18 @@ def _print_table2(result: Table2Result, run: str, where: str) -> None:
     )
     err, dz = result.waypoint_mean("ours")
     console.print(f"ours: mean waypoint error {err:.3f} m, mean |dz| {dz:.3f} m")
+    console.print(
+        f"reference, route oracle (the true route's best linear map): mean waypoint error "
+        f"{result.route_oracle_waypoint_mean():.3f} m; linear oracle (frame 0's depth): "
+        f"{result.oracle_waypoint_mean():.3f} m"
+    )
+    cover = result.waypoint_coverage("ours")
+    if cover.get("waypoints"):
+        console.print(
+            f"ours' stated bounds (uncertainty_m, 95 %): {100 * cover['covered']:.0f}% of "
+            f"{cover['waypoints']} waypoints within their bound; median bound "
+            f"{cover['median_bound_m']:.3f} m, median error {cover['median_error_m']:.3f} m"
+        )
     console.print(f"{result.machine}; {where}; {result.seconds:.0f} s")
 
 
