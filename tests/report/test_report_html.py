@@ -63,6 +63,12 @@ def test_a_run_on_real_data_says_what_it_can_check(finished_run, tmp_path):
          "reason": "unobservable-axis in every candidate"}
     ]  # fmt: skip
     (run / "run.json").write_text(json.dumps(manifest))
+    for rel in ("plan/waypoints.json", "calibrate/waypoints.json", "calibrate/calibration.json"):
+        doc = json.loads((run / rel).read_text())  # a calibration from before the bounds: none
+        rows = doc["waypoints"]["waypoints"] if rel.endswith("calibration.json") else doc["waypoints"]
+        for w in rows:
+            w.pop("uncertainty_m", None)
+        (run / rel).write_text(json.dumps(doc))
     html = render_report(run)
     assert "planned end to the calibrated goal" in html and "length through unobserved space" in html
     assert "length over imagined geometry only" in html and "no ground truth on real data" in html

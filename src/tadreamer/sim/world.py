@@ -345,13 +345,17 @@ class SimImaginer:
         self.rounds = 0
 
     def imagine(self, observation: Sensing, instruction: str) -> Imagination:
+        from tadreamer.sim.distortion import distortion_preset
         from tadreamer.sim.imagination import ImaginationConfig, simulate_candidate
 
         if self.rounds:
             raise ValidationError("the sim imaginer renders from the start pose only; it cannot re-imagine")
         self.rounds += 1
-        candidate = simulate_candidate(
-            self.scenario, seed=self.seed, config=ImaginationConfig(camera=self.camera)
+        candidate = simulate_candidate(  # the route untied, as the pipeline's sim video (its note)
+            self.scenario,
+            seed=self.seed,
+            config=ImaginationConfig(camera=self.camera),
+            distortion=distortion_preset("independent"),
         )
         return Imagination(
             candidate.reconstruction, candidate.timeline, math.radians(self.camera.hfov_deg), "sim", 1

@@ -126,7 +126,10 @@ class SimVideoGenerator:
         scenario: str,
         *,
         config: ImaginationConfig | None = None,
-        distortion: str = "default",
+        # The pipeline's, the demo's and the batch's figures (docs/benchmarks.md) were measured with
+        # the route untied from the depth; the tied model (the sim's default since issue 21) comes
+        # here once they are measured again under it.
+        distortion: str = "independent",
         rates: FailureRates | None = None,
     ) -> None:
         if scenario not in list_scenarios():
