@@ -83,6 +83,7 @@ COMMANDS: dict[str, CommandEntry] = {
         "Run the whole pipeline: observation → imagine → reconstruct → calibrate → plan → report.",
     ),
     "mission": CommandEntry("tadreamer.cli.mission", "Closed-loop mission (simulated): observe, replan."),
+    "ros": CommandEntry("tadreamer.cli.ros", "ROS 1 node: the mission loop on live Odin1 topics."),
     "batch": CommandEntry(
         "tadreamer.cli.batch",
         "Many runs from one spec (sources × instructions × seeds), in-process or on Ray, with a summary.",

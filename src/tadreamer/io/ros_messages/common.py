@@ -19,8 +19,11 @@ class MessageDecodeError(ValidationError):
 
 
 def stamp_ns(msg: Any) -> int:
-    """The message header's stamp in integer nanoseconds (ROS 1 and ROS 2 both give sec, nanosec)."""
+    """The message header's stamp in integer nanoseconds: rosbags gives ``sec``/``nanosec`` for
+    ROS 1 and ROS 2 alike, a live rospy message ``secs``/``nsecs``."""
     stamp = msg.header.stamp
+    if hasattr(stamp, "secs"):
+        return int(stamp.secs) * 1_000_000_000 + int(stamp.nsecs)
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 

@@ -1,0 +1,74 @@
+"""`tadreamer ros`: a ROS 1 node that runs the mission loop on live Odin1 topics (see docs/ros.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from tadreamer.cli.common import console, handle_errors
+
+_SUMMARY = "ROS 1 node: the mission loop on live Odin1 topics."
+
+
+@handle_errors
+def ros_command(
+    ctx: typer.Context,
+    config: Annotated[
+        Path,
+        typer.Option(
+            "--config",
+            help="Run config (TOML) with a \\[mission] table, as `tadreamer mission` reads it; "
+            "\\[mission.sim] picks the sim backends' scenario and seed.",
+        ),
+    ],
+) -> None:
+    """Subscribe to the Odin1 topics (/odin1/cloud_raw, /odin1/image_undistort, /odin1/odometry,
+    /odin1/camera_info, /tf, /tf_static), start a mission on each std_msgs/String on
+    /tadreamer/instruction, and publish /tadreamer/path (nav_msgs/Path, map frame),
+    /tadreamer/modes (JSON list, one mode per pose), /tadreamer/status (JSON) and
+    /tadreamer/markers. ROS arguments follow: remappings (`/odin1/cloud_raw:=/my/cloud`) and the
+    private parameters `_map_frame:=map`, `_camera_frame:=` (default: the images' frame_id),
+    `_execute_timeout_s:=10`, `_tf_tolerance_s:=0.1`, `_queue:=100`. Needs Debian's ROS 1
+    packages (docs/ros.md); SIGINT shuts it down."""
+    from tadreamer.errors import ConfigError
+    from tadreamer.mission import load_mission_file, run_mission
+    from tadreamer.ros.node import MissionNode, import_rospy, ros_argv, world_config_from_params
+
+    spec = load_mission_file(config)
+    stray = [a for a in ctx.args if ":=" not in a]
+    if stray:
+        raise ConfigError(f"unexpected argument {stray[0]!r} (ROS arguments look like name:=value)")
+    imaginer_for, robot = _sim_backends(spec.scenario, spec.seed)
+    rospy = import_rospy()
+    rospy.init_node("tadreamer", argv=["tadreamer", *ros_argv(ctx.args)], anonymous=False)
+    world_config = world_config_from_params(rospy.get_param)
+
+    def mission(world: Any, instruction: str, on_iteration: Any) -> Any:
+        return run_mission(world, imaginer_for(), instruction, robot, spec.mission, on_iteration=on_iteration)
+
+    node = MissionNode(rospy, mission, world_config)
+    console.print(f"tadreamer ros: ready (sim backends: {spec.scenario}, seed {spec.seed}); waiting for "
+                  f"an instruction on {node.topics.instruction}")  # fmt: skip
+    node.spin()
+    console.print("tadreamer ros: shut down")
+
+
+def _sim_backends(scenario: str, seed: int) -> tuple[Any, Any]:
+    """The sim imaginer (a fresh one per mission: it imagines once) and the scenario's robot."""
+    from tadreamer.experiments.mission_bench import robot_for
+    from tadreamer.sim.scenarios import get_scenario
+    from tadreamer.sim.world import SimImaginer
+
+    sc = get_scenario(scenario)
+    return (lambda: SimImaginer(sc, seed)), robot_for(sc)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``ros`` command to ``app``."""
+    app.command(
+        "ros",
+        short_help=_SUMMARY,
+        context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    )(ros_command)
