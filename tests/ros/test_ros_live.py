@@ -1,0 +1,234 @@
+"""`tadreamer ros` against a real roscore: a sample bag played with `rosbag play`, the sim backends.
+
+Skipped when Debian's ROS 1 is not installed; with TADREAMER_REQUIRE_ROS=1 (CI, once .ci/run has
+installed it) a missing ROS is a failure. The bag is played in two parts: the first second (the
+mission starts and publishes its first Path), then the rest (its clouds grow the map and the next
+iteration replans). Bounded: every wait has a deadline.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import xmlrpc.client
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tadreamer.frames import make_transform, rotation_from_yaw
+
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore:notifyAll:DeprecationWarning")]
+
+REQUIRE_ENV = "TADREAMER_REQUIRE_ROS"
+ROOT = Path(__file__).resolve().parents[2]
+#: map → odom in the test: a yaw and an offset, so a Path in the wrong frame is metres off.
+T_MAP_ODOM = make_transform(rotation_from_yaw(math.pi / 2), [10.0, -5.0, 0.0])
+
+
+def _ros_missing() -> str | None:
+    for tool in ("roscore", "rosbag"):
+        if shutil.which(tool) is None:
+            return f"`{tool}` is not on PATH"
+    try:
+        from tadreamer.ros.node import import_rospy
+
+        import_rospy()
+        import nav_msgs.msg  # noqa: F401
+        import tf2_msgs.msg  # noqa: F401
+        import visualization_msgs.msg  # noqa: F401
+    except ImportError as exc:
+        return str(exc)
+    return None
+
+
+@pytest.fixture(scope="module")
+def ros() -> None:
+    missing = _ros_missing()
+    if missing:
+        why = f"ROS 1 is not installed ({missing}); see docs/ros.md"
+        if os.environ.get(REQUIRE_ENV, "").strip() == "1":
+            pytest.fail(f"{why}; {REQUIRE_ENV}=1 makes this a failure", pytrace=False)
+        pytest.skip(why)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait(what: str, ok: Callable[[], bool], seconds: float, alive: Callable[[], None] | None = None) -> None:
+    deadline = time.monotonic() + seconds
+    while not ok():
+        if alive is not None:
+            alive()
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {seconds:g} s waiting for {what}")
+        time.sleep(0.1)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+
+
+@pytest.fixture
+def master(ros, tmp_path, monkeypatch) -> Iterator[str]:
+    port = _free_port()
+    uri = f"http://127.0.0.1:{port}"
+    for key, value in {"ROS_MASTER_URI": uri, "ROS_HOSTNAME": "127.0.0.1", "ROS_HOME": str(tmp_path / "ros"),
+                       "ROS_LOG_DIR": str(tmp_path / "ros" / "log")}.items():  # fmt: skip
+        monkeypatch.setenv(key, value)
+    log = open(tmp_path / "roscore.log", "w")  # noqa: SIM115
+    core = subprocess.Popen(["roscore", "-p", str(port)], stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)  # fmt: skip
+    proxy = xmlrpc.client.ServerProxy(uri)
+
+    def up() -> bool:
+        try:
+            return proxy.getSystemState("/test")[0] == 1
+        except OSError:
+            return False
+
+    try:
+        _wait("roscore", up, 60)
+        proxy.setParam("/test", "/use_sim_time", True)
+        yield uri
+    finally:
+        _stop(core)
+        log.close()
+
+
+def _sample_bag(path: Path):
+    spec = importlib.util.spec_from_file_location("make_sample_bag", ROOT / "examples" / "make_sample_bag.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    from tadreamer.sim import CameraConfig
+
+    return module.make_sample_bag(path, frames=30, camera=CameraConfig(96, 72, 80.0))
+
+
+def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sigint(master, tmp_path):
+    import rospy
+    from geometry_msgs.msg import TransformStamped
+    from nav_msgs.msg import Path as PathMsg
+    from std_msgs.msg import String
+    from tf2_msgs.msg import TFMessage
+
+    from tadreamer.frames import quaternion_from_rotation
+
+    sample = _sample_bag(tmp_path / "odin1.bag")
+    assert (tmp_path / "odin1.bag").read_bytes()[:13] == b"#ROSBAG V2.0\n"  # ROS 1, as rosbag plays it
+    config = tmp_path / "run.toml"
+    config.write_text('[mission]\nhorizon_s = 1.0\ncheck_s = 0.5\nmax_iterations = 3\n'
+                      '[mission.sim]\nscenario = "red-box-1"\n')  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    node_log = open(tmp_path / "node.log", "w")  # noqa: SIM115
+    node = subprocess.Popen(
+        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2"],
+        stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+    )  # fmt: skip
+    plays: list[subprocess.Popen] = []
+    try:
+        rospy.init_node("tadreamer_test", anonymous=True, disable_signals=True)
+        paths: list[tuple[float, PathMsg]] = []
+        modes: list[list[str]] = []
+        status: list[tuple[float, dict]] = []
+        rospy.Subscriber("/tadreamer/path", PathMsg, lambda m: paths.append((time.monotonic(), m)))
+        rospy.Subscriber("/tadreamer/modes", String, lambda m: modes.append(json.loads(m.data)))
+        rospy.Subscriber(
+            "/tadreamer/status", String, lambda m: status.append((time.monotonic(), json.loads(m.data)))
+        )
+        tf_static = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
+        edge = TransformStamped()
+        edge.header.frame_id, edge.child_frame_id = "map", "odom"
+        tr = edge.transform
+        tr.translation.x, tr.translation.y, tr.translation.z = T_MAP_ODOM[:3, 3]
+        tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = quaternion_from_rotation(
+            T_MAP_ODOM[:3, :3]
+        )
+        tf_static.publish(TFMessage(transforms=[edge]))
+
+        def alive() -> None:
+            if node.poll() is not None:
+                raise AssertionError(
+                    f"the node exited ({node.returncode}): {(tmp_path / 'node.log').read_text()}"
+                )
+
+        _wait(
+            "the node's status",
+            lambda: any(s["stage"] == "waiting for an instruction" for _, s in status),
+            120,
+            alive,
+        )
+        instruction = rospy.Publisher("/tadreamer/instruction", String, queue_size=1, latch=True)
+        _wait("the node to subscribe", lambda: instruction.get_num_connections() > 0, 30, alive)
+        instruction.publish(String(data=sample.instruction))
+        _wait("the mission to start", lambda: any(s["stage"] == "started" for _, s in status), 30, alive)
+
+        def play(*args: str) -> subprocess.Popen:
+            cmd = ["rosbag", "play", "--clock", "-q", *args, str(sample.path)]
+            p = subprocess.Popen(
+                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True
+            )
+            plays.append(p)
+            return p
+
+        first = play("-u", "1.0")
+        _wait("the first Path", lambda: len(paths) >= 1, 400, alive)
+        first.wait(30)
+        _, path = paths[0]
+        assert path.header.frame_id == "map" and all(p.header.frame_id == "map" for p in path.poses)
+        assert len(path.poses) >= 2
+        _wait("the modes of the first Path", lambda: len(modes) >= 1, 10, alive)
+        assert len(modes[0]) == len(path.poses) and set(modes[0]) <= {"ground", "air"}
+        stamps = [p.header.stamp.to_nsec() for p in path.poses]
+        assert stamps == sorted(stamps) and stamps[0] == path.header.stamp.to_nsec()
+        assert abs(stamps[0] / 1e9 - 1_717_171_717) < 1.5  # the bag's clock, not the wall's
+        start = np.array(
+            [path.poses[0].pose.position.x, path.poses[0].pose.position.y, path.poses[0].pose.position.z]
+        )
+        expected = (T_MAP_ODOM @ np.append(sample.T_world_start[:3, 3], 1.0))[:3]  # odom is the sim world
+        assert np.linalg.norm(start - expected) < 0.6, (start, expected)  # the robot moved ≤ 0.3 m by then
+        # the rest of the bag: later clouds end iteration 0, and iteration 1 replans on them
+        play("-s", "1.0")
+
+        def replanned() -> bool:
+            done = [t for t, s in status if s["stage"] == "iteration" and s["iteration"] == 0]
+            return bool(done) and any(t > done[0] for t, _ in paths)
+
+        _wait("a replan after later clouds", replanned, 400, alive)
+        t0 = next(t for t, s in status if s["stage"] == "iteration" and s["iteration"] == 0)
+        later = next(m for t, m in paths if t > t0)
+        assert later.header.frame_id == "map"
+        assert later.header.stamp.to_nsec() > path.header.stamp.to_nsec()
+        last_cloud = max(s["last_cloud_stamp"] or 0 for _, s in status)
+        assert last_cloud > 1_717_171_716.8 + 1.0  # a cloud from the second part was used
+        _wait("the modes of the replan", lambda: len(modes) >= len(paths), 10, alive)
+        assert len(modes[-1]) == len(paths[-1][1].poses)
+        assert not [s for _, s in status if s["errors"]], status[-1]
+        # SIGINT: a clean shutdown
+        node.send_signal(signal.SIGINT)
+        assert node.wait(30) == 0
+        assert "shut down" in (tmp_path / "node.log").read_text()
+    finally:
+        for p in plays:
+            _stop(p)
+        _stop(node)
+        node_log.close()
