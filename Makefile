@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.tadreamer-installed
 
-.PHONY: test test-fast demo lint bench install install-da3 clean
+.PHONY: test test-fast demo lint bench install install-da3 clean ros
 
 # The Depth Anything 3 wheel, installed without its declared dependencies (see pyproject's [da3]).
 DA3_WHEEL := depth-anything-3==0.1.1
@@ -35,6 +35,18 @@ test-fast: $(STAMP)
 # prints a summary and the report's path. Run again, it resumes (every stage skipped).
 demo: $(STAMP)
 	$(PY) -m tadreamer demo
+
+# ROS 1 for `tadreamer ros` (docs/ros.md): Debian's packages (apt, as root) when missing, then a check
+# that the venv's Python imports them: Debian's Python is 3.11 like the venv's, and the node appends
+# /usr/lib/python3/dist-packages to sys.path only when rospy is missing (the venv's packages still win).
+ROS_DEBS := ros-core python3-rospy python3-rosbag python3-std-msgs python3-geometry-msgs \
+	python3-nav-msgs python3-sensor-msgs python3-tf2-msgs python3-visualization-msgs
+ros: $(STAMP)
+	@dpkg -s $(ROS_DEBS) >/dev/null 2>&1 || { test "$$(id -u)" = 0 \
+	  && DEBIAN_FRONTEND=noninteractive apt-get update -qq \
+	  && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(ROS_DEBS) >/dev/null; } \
+	  || { echo "make ros: as root, run: apt-get install $(ROS_DEBS)" >&2; exit 1; }
+	$(PY) -c "from tadreamer.ros.node import import_rospy; print('rospy:', import_rospy().__file__)"
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

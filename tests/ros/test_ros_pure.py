@@ -219,3 +219,16 @@ def test_without_rospy_the_error_names_the_debian_packages(monkeypatch):
     monkeypatch.setattr(node, "DEBIAN_DIST", "/nonexistent/dist-packages")
     with pytest.raises(MissingDependencyError, match="apt-get install ros-core python3-rospy"):
         node.import_rospy()
+
+
+def test_the_install_hint_the_makefile_and_ci_name_the_same_debian_packages():
+    from pathlib import Path
+
+    from tadreamer.ros.node import ROS_PACKAGES
+
+    root = Path(__file__).resolve().parents[2]
+    make = root.joinpath("Makefile").read_text().split("ROS_DEBS :=")[1].split("\nros:")[0]
+    ci = root.joinpath(".ci", "run").read_text().split('ROS_DEBS="')[1].split('"')[0]
+    want = set(ROS_PACKAGES.split())
+    assert set(make.replace("\\", " ").split()) == want
+    assert set(ci.split()) == want
