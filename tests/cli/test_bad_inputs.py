@@ -420,6 +420,15 @@ for name, command, *expect in [
 ]:
     case(name, command, *expect)
 
+# 5d. The ROS node: the run config and the arguments are checked before ROS is touched.
+for name, command, *expect in [
+    ("ros: missing config", "ros --config no.toml", "no.toml", "not found"),
+    ("ros: unknown [mission] key", "ros --config mission_key.toml", "mission.horizon", "unknown key"),
+    ("ros: unknown scenario", "ros --config mission_sim.toml", "moon"),
+    ("ros: a stray argument", "ros --config mission_noout.toml --bogus", "--bogus", "name:=value"),
+]:
+    case(name, command, *expect)
+
 # 6. Usage errors are one line too.
 for name, command, expect in [
     ("calibrate without --out", CAL, "--out"),

@@ -232,3 +232,15 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
             _stop(p)
         _stop(node)
         node_log.close()
+
+
+def test_the_example_launch_file_starts_the_node_with_its_config_and_parameters(ros, tmp_path):
+    env = {**os.environ, "ROS_PACKAGE_PATH": str(ROOT / "examples" / "ros"), "ROS_HOME": str(tmp_path)}
+    launch = str(ROOT / "examples" / "tadreamer.launch")
+    args = [launch, "config:=/robot/run.toml", "cloud:=/my/cloud"]
+    run = {"env": env, "capture_output": True, "text": True, "timeout": 60, "check": True}
+    line = subprocess.run(["roslaunch", "--args", "tadreamer", *args], **run).stdout
+    assert "tadreamer_ros/tadreamer_node --config /robot/run.toml" in line
+    assert "/odin1/cloud_raw:=/my/cloud" in line
+    params = subprocess.run(["roslaunch", "--dump-params", *args], **run).stdout
+    assert "/tadreamer/map_frame: map" in params
