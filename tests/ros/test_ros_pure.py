@@ -146,7 +146,10 @@ def test_observe_merges_every_queued_cloud_through_its_own_pose():
     for t in (0.5, 1.0):
         T_odom_lidar = odom_at(t) @ T_BASE_LIDAR
         world.add_cloud(round(t * S), "lidar", transform_points(np.linalg.inv(T_odom_lidar), wall))
+    for k, t in enumerate((0.2, 0.97, 1.5)):  # the image nearest the newest cloud goes with it
+        world.add_image(round(t * S), "cam", np.full((2, 2, 3), k, np.uint8))
     seen = world.observe()
+    assert seen.image is not None and seen.image[0, 0, 0] == 1
     assert seen.stamp == 0.0  # the mission's clock starts at its first observation
     np.testing.assert_allclose(
         seen.cloud_in_world(), np.vstack([transform_points(T_MAP_ODOM, wall)] * 2), atol=1e-9

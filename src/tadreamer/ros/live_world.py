@@ -65,6 +65,9 @@ class _Cloud:
     received: float = field(default_factory=time.monotonic)
 
 
+#: Images kept to pair with the next observation's cloud.
+IMAGES = 10
+
 Publish = Callable[[Trajectory, int], None]
 Report = Callable[..., None]
 
@@ -85,7 +88,7 @@ class LiveWorld:
         self._cond = threading.Condition()
         self._clouds: deque[_Cloud] = deque()
         self._odom: list[tuple[int, str, FloatArray]] = []  # stamp, child frame, linear velocity (child)
-        self._image: tuple[int, str, np.ndarray] | None = None
+        self._images: deque[tuple[int, str, np.ndarray]] = deque(maxlen=IMAGES)
         self._stopped = False
         self._epoch_ns: int | None = None
         self._now_ns: int | None = None  # the robot's clock: the last observed stamp or executed state
@@ -123,7 +126,7 @@ class LiveWorld:
 
     def add_image(self, stamp_ns: int, frame_id: str, rgb: np.ndarray) -> None:
         with self._cond:
-            self._image = (int(stamp_ns), frame_id, rgb)
+            self._images.append((int(stamp_ns), frame_id, rgb))
 
     def add_camera_info(self, frame_id: str, intrinsics: object) -> None:
         """The camera's frame (the body, when no image has named it yet) and intrinsics."""
@@ -157,10 +160,10 @@ class LiveWorld:
             with self._cond:
                 self._check_stopped()
                 queued = list(self._clouds)
-                image = self._image
+                images = list(self._images)
             camera = self._camera_frame()
             if queued and camera:
-                sensing, used, dropped, problem = self._resolve(queued, camera, image)
+                sensing, used, dropped, problem = self._resolve(queued, camera, images)
                 with self._cond:
                     for c in used + dropped:
                         if c in self._clouds:
@@ -191,6 +194,7 @@ class LiveWorld:
         self._publish(trajectory, start_ns)
         self._report("executing")
         deadline = time.monotonic() + self.config.execute_timeout_s + span
+        timed_out = False
         while True:
             with self._cond:
                 self._check_stopped()
@@ -198,13 +202,15 @@ class LiveWorld:
                 if newest is not None and newest >= end_ns:
                     break
                 if time.monotonic() > deadline:
-                    self._report(
-                        "executing",
-                        warning=f"no odometry up to {end_ns / 1e9:.3f} s within "
-                        f"{self.config.execute_timeout_s:g} s; the command is taken as far as it got",
-                    )
+                    timed_out = True
                     break
                 self._cond.wait(self.config.poll_s)
+        if timed_out:
+            self._report(
+                "executing",
+                warning=f"no odometry up to {end_ns / 1e9:.3f} s within "
+                f"{self.config.execute_timeout_s:g} s; the command is taken as far as it got",
+            )
         with self._cond:
             window = [o for o in self._odom if start_ns < o[0] <= end_ns]
         times, positions, modes, last = [], [], [], None
@@ -242,7 +248,7 @@ class LiveWorld:
         if self.config.camera_frame:
             return self.config.camera_frame
         with self._cond:
-            return self._image[1] if self._image else self._camera_hint
+            return self._images[-1][1] if self._images else self._camera_hint
 
     def _body(self, stamp_ns: int, camera: str) -> FloatArray:
         """T_map_body at ``stamp_ns`` (raises TransformUnavailableError)."""
@@ -256,7 +262,7 @@ class LiveWorld:
             return int(self._now_ns if self._now_ns is not None else (self._epoch_ns or 0))
 
     def _resolve(
-        self, queued: list[_Cloud], camera: str, image: tuple[int, str, np.ndarray] | None
+        self, queued: list[_Cloud], camera: str, images: list[tuple[int, str, np.ndarray]]
     ) -> tuple[Sensing | None, list[_Cloud], list[_Cloud], str]:
         """The queued clouds that resolve, merged into the newest's sensor frame; those that never
         will (expired); the first problem met."""
@@ -296,7 +302,8 @@ class LiveWorld:
             self._mode,
         )
         self._last_state = state
-        rgb = image[2] if image is not None else None
+        # the image nearest the newest cloud in time (Odin1 takes them tens of ms apart)
+        rgb = min(images, key=lambda im: abs(im[0] - newest.stamp_ns))[2] if images else None
         sensing = Sensing(
             self._seconds(newest.stamp_ns),
             PointCloud(points, {}, Frame.SENSOR),

@@ -186,11 +186,11 @@ class MissionNode:
         if busy:
             self._report(None, warning=f"a mission is running; instruction {text!r} ignored")
             return
-        self._missions += 1
-        self._warnings, self._errors, self._iteration, self._route = [], [], None, None
         self.world.start_mission()
         worker = threading.Thread(target=self._mission, args=(text,), name="tadreamer-mission", daemon=True)
         with self._lock:
+            self._missions += 1
+            self._warnings, self._errors, self._iteration, self._route = [], [], None, None
             self._worker = worker
         worker.start()
 
