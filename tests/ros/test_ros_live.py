@@ -33,6 +33,8 @@ REQUIRE_ENV = "TADREAMER_REQUIRE_ROS"
 ROOT = Path(__file__).resolve().parents[2]
 #: map → odom in the test: a yaw and an offset, so a Path in the wrong frame is metres off.
 T_MAP_ODOM = make_transform(rotation_from_yaw(math.pi / 2), [10.0, -5.0, 0.0])
+#: The odometry on another topic, in the bag's playback and the node alike (remapping works).
+REMAP = "/odin1/odometry:=/robot/odometry"
 
 
 def _ros_missing() -> str | None:
@@ -141,7 +143,7 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
     node_log = open(tmp_path / "node.log", "w")  # noqa: SIM115
     node = subprocess.Popen(
-        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2"],
+        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2", REMAP],
         stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
     )  # fmt: skip
     plays: list[subprocess.Popen] = []
@@ -183,7 +185,7 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
         _wait("the mission to start", lambda: any(s["stage"] == "started" for _, s in status), 30, alive)
 
         def play(*args: str) -> subprocess.Popen:
-            cmd = ["rosbag", "play", "--clock", "-q", *args, str(sample.path)]
+            cmd = ["rosbag", "play", "--clock", "-q", *args, str(sample.path), REMAP]
             p = subprocess.Popen(
                 cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True
             )
