@@ -143,7 +143,8 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
     node_log = open(tmp_path / "node.log", "w")  # noqa: SIM115
     node = subprocess.Popen(
-        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2", REMAP],
+        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2", REMAP,
+         "--out", str(tmp_path / "out")],
         stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
     )  # fmt: skip
     plays: list[subprocess.Popen] = []
@@ -225,6 +226,10 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
         _wait("the modes of the replan", lambda: len(modes) >= len(paths), 10, alive)
         assert len(modes[-1]) == len(paths[-1][1].poses)
         assert not [s for _, s in status if s["errors"]], status[-1]
+        # the mission's files as it goes (as `tadreamer mission` writes them)
+        run = tmp_path / "out" / "mission-1"
+        assert json.loads((run / "mission" / "iter-0" / "iteration.json").read_text())["index"] == 0
+        assert json.loads((run / "observation" / "frames.json").read_text())["width"] == 96  # the bag's image
         # SIGINT: a clean shutdown
         node.send_signal(signal.SIGINT)
         assert node.wait(30) == 0

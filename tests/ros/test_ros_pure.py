@@ -165,6 +165,7 @@ def test_a_cloud_ahead_of_tf_waits_and_is_not_lost():
     world, reports = fed_world()
     feed_odometry(world, 0.0, 1.0)
     world.add_cloud(2 * S, "lidar", np.array([[1.0, 0.0, 0.0]]))
+    world.add_image(2 * S, "cam", np.zeros((2, 2, 3), np.uint8))
     out: list = []
     worker = threading.Thread(target=lambda: out.append(world.observe()))
     worker.start()
@@ -176,9 +177,25 @@ def test_a_cloud_ahead_of_tf_waits_and_is_not_lost():
     assert out and len(out[0].cloud) == 1
 
 
+def test_the_first_observation_waits_for_an_image_near_its_cloud():
+    world, reports = fed_world()
+    feed_odometry(world, 0.0, 2.0)
+    world.add_image(0, "cam", np.zeros((2, 2, 3), np.uint8))  # 1 s before the cloud: too far
+    world.add_cloud(S, "lidar", np.array([[1.0, 0.0, 0.0]]))
+    out: list = []
+    worker = threading.Thread(target=lambda: out.append(world.observe()))
+    worker.start()
+    time.sleep(0.2)
+    assert not out and any("waiting for an image" in str(f.get("warning")) for _, f in reports)
+    world.add_image(S + S // 20, "cam", np.full((2, 2, 3), 7, np.uint8))
+    worker.join(5.0)
+    assert out and out[0].image is not None and out[0].image[0, 0, 0] == 7
+
+
 def test_a_missing_transform_is_reported_and_stop_ends_the_wait():
     world, reports = fed_world()
     world.add_cloud(S, "lidar", np.array([[1.0, 0.0, 0.0]]))  # no odometry: odom → base is missing
+    world.add_image(S, "cam", np.zeros((2, 2, 3), np.uint8))
     errors: list = []
 
     def observe() -> None:
@@ -199,6 +216,7 @@ def test_execute_publishes_and_gives_back_the_odometry_states_in_its_window():
     world, reports = fed_world()
     feed_odometry(world, 0.0, 3.0)
     world.add_cloud(S, "lidar", np.array([[1.0, 0.0, 0.0]]))
+    world.add_image(S, "cam", np.zeros((2, 2, 3), np.uint8))
     world.observe()
     traj = trajectory()
     done = world.execute(traj, 1.0)

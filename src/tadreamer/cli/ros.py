@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from tadreamer.cli.common import console, handle_errors
+from tadreamer.cli.common import ForceOption, console, handle_errors, preflight
 
 _SUMMARY = "ROS 1 node: the mission loop on live Odin1 topics."
 
@@ -23,6 +23,13 @@ def ros_command(
             "\\[mission.sim] picks the sim backends' scenario and seed.",
         ),
     ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="Where each mission's files go (OUT/mission-N/); default: \\[run] out, else none."
+        ),
+    ] = None,
+    force: ForceOption = False,
 ) -> None:
     """Subscribe to the Odin1 topics (/odin1/cloud_raw, /odin1/image_undistort, /odin1/odometry,
     /odin1/camera_info, /tf, /tf_static), start a mission on each std_msgs/String on
@@ -31,7 +38,9 @@ def ros_command(
     /tadreamer/markers. ROS arguments follow: remappings (`/odin1/cloud_raw:=/my/cloud`) and the
     private parameters `_map_frame:=map`, `_camera_frame:=` (default: the images' frame_id),
     `_execute_timeout_s:=10`, `_tf_tolerance_s:=0.1`, `_queue:=100`. Needs Debian's ROS 1
-    packages (docs/ros.md); SIGINT shuts it down."""
+    packages (docs/ros.md); SIGINT shuts it down. With --out (or \\[run] out) each mission writes
+    OUT/mission-N/ as `tadreamer mission` does: observation/ (the first observation) and mission/
+    (iter-K/ per iteration, executed.json, summary.json, map.ply)."""
     from tadreamer.errors import ConfigError
     from tadreamer.mission import load_mission_file, run_mission
     from tadreamer.ros.node import MissionNode, import_rospy, ros_argv, world_config_from_params
@@ -41,18 +50,69 @@ def ros_command(
     if stray:
         raise ConfigError(f"unexpected argument {stray[0]!r} (ROS arguments look like name:=value)")
     imaginer_for, robot = _sim_backends(spec.scenario, spec.seed)
+    target = out or spec.out
+    if target is not None:
+        preflight(folders={"--out": target}, inputs={"--config": config}, force=force)
     rospy = import_rospy()
     rospy.init_node("tadreamer", argv=["tadreamer", *ros_argv(ctx.args)], anonymous=False)
     world_config = world_config_from_params(rospy.get_param)
 
+    missions = [0]
+
     def mission(world: Any, instruction: str, on_iteration: Any) -> Any:
-        return run_mission(world, imaginer_for(), instruction, robot, spec.mission, on_iteration=on_iteration)
+        if target is None:
+            return run_mission(
+                world, imaginer_for(), instruction, robot, spec.mission, on_iteration=on_iteration
+            )
+        missions[0] += 1
+        while (target / f"mission-{missions[0]}").exists():  # never over an earlier mission's files
+            missions[0] += 1
+        return _recorded_mission(
+            target / f"mission-{missions[0]}",
+            world,
+            imaginer_for(),
+            instruction,
+            robot,
+            spec.mission,
+            on_iteration,
+        )
 
     node = MissionNode(rospy, mission, world_config)
     console.print(f"tadreamer ros: ready (sim backends: {spec.scenario}, seed {spec.seed}); waiting for "
                   f"an instruction on {node.topics.instruction}")  # fmt: skip
     node.spin()
     console.print("tadreamer ros: shut down")
+
+
+def _recorded_mission(
+    run: Path, world: Any, imaginer: Any, instruction: str, robot: Any, config: Any, on_iteration: Any
+) -> Any:
+    """One mission with its files in ``run`` (as `tadreamer mission` writes them), as it goes."""
+    from tadreamer.mission import run_mission
+    from tadreamer.mission.files import write_first_observation, write_iteration, write_result
+
+    run.mkdir(parents=True, exist_ok=False)
+
+    class Recorded:  # the first observation also goes to RUN/observation/
+        first = True
+
+        def observe(self) -> Any:
+            seen = world.observe()
+            if self.first:
+                self.first = False
+                write_first_observation(run / "observation", seen, instruction, world.camera)
+            return seen
+
+        def execute(self, trajectory: Any, until: float) -> Any:
+            return world.execute(trajectory, until)
+
+    def record(it: Any) -> None:
+        write_iteration(run, it)
+        on_iteration(it)
+
+    result = run_mission(Recorded(), imaginer, instruction, robot, config, on_iteration=record)
+    write_result(run, result, {"source": result.imagination.source, "instruction": instruction})
+    return result
 
 
 def _sim_backends(scenario: str, seed: int) -> tuple[Any, Any]:

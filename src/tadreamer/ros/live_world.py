@@ -65,8 +65,10 @@ class _Cloud:
     received: float = field(default_factory=time.monotonic)
 
 
-#: Images kept to pair with the next observation's cloud.
+#: Images kept to pair with the next observation's cloud, and how far apart (ns) they may be.
+#: The first observation of a mission waits for one (the imagination starts from it).
 IMAGES = 10
+IMAGE_WINDOW_NS = 500_000_000
 
 Publish = Callable[[Trajectory, int], None]
 Report = Callable[..., None]
@@ -162,7 +164,10 @@ class LiveWorld:
                 queued = list(self._clouds)
                 images = list(self._images)
             camera = self._camera_frame()
-            if queued and camera:
+            first = self._epoch_ns is None
+            if queued and camera and first and _nearest(images, queued[-1].stamp_ns) is None:
+                problem = "waiting for an image near the first cloud (the mission imagines from it)"
+            elif queued and camera:
                 sensing, used, dropped, problem = self._resolve(queued, camera, images)
                 with self._cond:
                     for c in used + dropped:
@@ -302,8 +307,8 @@ class LiveWorld:
             self._mode,
         )
         self._last_state = state
-        # the image nearest the newest cloud in time (Odin1 takes them tens of ms apart)
-        rgb = min(images, key=lambda im: abs(im[0] - newest.stamp_ns))[2] if images else None
+        # the image nearest the newest cloud in time (Odin1 takes them tens of ms apart), if near
+        rgb = _nearest(images, newest.stamp_ns)
         sensing = Sensing(
             self._seconds(newest.stamp_ns),
             PointCloud(points, {}, Frame.SENSOR),
@@ -325,6 +330,14 @@ class LiveWorld:
             return self.tf.lookup(self.config.map_frame, child, stamp)[:3, :3] @ v
         except TransformUnavailableError:
             return np.zeros(3)
+
+
+def _nearest(images: list[tuple[int, str, np.ndarray]], stamp_ns: int) -> np.ndarray | None:
+    """The image nearest ``stamp_ns`` when one is within :data:`IMAGE_WINDOW_NS` of it."""
+    if not images:
+        return None
+    stamp, _, rgb = min(images, key=lambda im: abs(im[0] - stamp_ns))
+    return rgb if abs(stamp - stamp_ns) <= IMAGE_WINDOW_NS else None
 
 
 def _mode_at(trajectory: Trajectory, t: float) -> Mode:
