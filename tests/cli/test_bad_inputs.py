@@ -214,6 +214,7 @@ FOLDER_OUTPUTS = {
     "imagine --out": f"{IMAG} --scenario kfc",
     "sim render --out": SIM,
     "bench pipeline --keep": f"{BENCH_P} --out-json b.json",
+    "ros --out": "ros --config mission_noout.toml",
 }
 for label, base in FOLDER_OUTPUTS.items():
     flag = label.split()[-1]
