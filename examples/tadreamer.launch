@@ -24,6 +24,7 @@
     <param name="map_frame" value="$(arg map_frame)"/>
     <param name="camera_frame" value="$(arg camera_frame)"/>
     <param name="execute_timeout_s" value="10.0"/>  <!-- wall s an execution step waits for odometry -->
+    <param name="observe_timeout_s" value="60.0"/> <!-- wall s an observation waits for a usable cloud -->
     <param name="tf_tolerance_s" value="0.1"/>      <!-- how far a transform may lag a stamp -->
     <param name="queue" value="100"/>               <!-- clouds kept between two observations -->
     <remap from="/odin1/cloud_raw" to="$(arg cloud)"/>

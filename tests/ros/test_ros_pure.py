@@ -14,7 +14,7 @@ from tadreamer.errors import ConfigError
 from tadreamer.frames import M_START_CAM, make_transform, rotation_from_yaw, transform_points
 from tadreamer.io.ros_messages.tf import StampedTransform
 from tadreamer.ros.convert import T_CAMERA_BODY, marker_specs, modes_json, path_poses, status_json
-from tadreamer.ros.live_world import LiveWorld, LiveWorldConfig, ShutdownError
+from tadreamer.ros.live_world import LiveWorld, LiveWorldConfig, ObservationTimeoutError, ShutdownError
 from tadreamer.ros.node import world_config_from_params
 from tadreamer.ros.tf_buffer import TfBuffer, TransformUnavailableError
 from tadreamer.types import Event, Mode, Trajectory, Waypoint, Waypoints
@@ -210,6 +210,14 @@ def test_a_missing_transform_is_reported_and_stop_ends_the_wait():
     world.stop()
     worker.join(5.0)
     assert errors and any("no transform" in str(f.get("warning")) for _, f in reports)
+
+
+def test_an_observation_that_never_resolves_ends_the_mission_with_the_reason():
+    world, _ = fed_world(observe_timeout_s=0.3)
+    world.add_cloud(S, "lidar", np.array([[1.0, 0.0, 0.0]]))
+    world.add_image(S, "cam", np.zeros((2, 2, 3), np.uint8))
+    with pytest.raises(ObservationTimeoutError, match=r"no usable observation for 0.3 s \(no transform map"):
+        world.observe()
 
 
 def test_execute_publishes_and_gives_back_the_odometry_states_in_its_window():

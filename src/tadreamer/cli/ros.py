@@ -37,10 +37,10 @@ def ros_command(
     /tadreamer/modes (JSON list, one mode per pose), /tadreamer/status (JSON) and
     /tadreamer/markers. ROS arguments follow: remappings (`/odin1/cloud_raw:=/my/cloud`) and the
     private parameters `_map_frame:=map`, `_camera_frame:=` (default: the images' frame_id),
-    `_execute_timeout_s:=10`, `_tf_tolerance_s:=0.1`, `_queue:=100`. Needs Debian's ROS 1
-    packages (docs/ros.md); SIGINT shuts it down. With --out (or \\[run] out) each mission writes
-    OUT/mission-N/ as `tadreamer mission` does: observation/ (the first observation) and mission/
-    (iter-K/ per iteration, executed.json, summary.json, map.ply)."""
+    `_execute_timeout_s:=10`, `_observe_timeout_s:=60`, `_tf_tolerance_s:=0.1`, `_queue:=100`.
+    Needs Debian's ROS 1 packages (docs/ros.md); SIGINT shuts it down. With --out (or \\[run] out)
+    each mission writes OUT/mission-N/ as `tadreamer mission` does: observation/ (the first
+    observation) and mission/ (iter-K/ per iteration, executed.json, summary.json, map.ply)."""
     from tadreamer.errors import ConfigError
     from tadreamer.mission import load_mission_file, run_mission
     from tadreamer.ros.node import MissionNode, import_rospy, ros_argv, world_config_from_params

@@ -35,11 +35,15 @@ from tadreamer.ros.convert import T_CAMERA_BODY
 from tadreamer.ros.tf_buffer import TfBuffer, TransformUnavailableError
 from tadreamer.types import Mode, PointCloud, Trajectory
 
-__all__ = ["LiveWorld", "LiveWorldConfig", "ShutdownError"]
+__all__ = ["LiveWorld", "LiveWorldConfig", "ObservationTimeoutError", "ShutdownError"]
 
 
 class ShutdownError(TadreamerError):
     """The node is shutting down: the worker's wait ends here."""
+
+
+class ObservationTimeoutError(TadreamerError):
+    """No usable observation came in time (the stream stopped, or tf never connected it)."""
 
 
 @dataclass(frozen=True)
@@ -47,12 +51,14 @@ class LiveWorldConfig:
     """Frames and waits: ``map_frame`` (where plans live), ``camera_frame`` (the body; empty: the
     images' frame_id), ``queue`` (clouds kept between observations; the oldest goes first, with
     a warning), ``execute_timeout_s`` (wall seconds an execute waits for odometry beyond its
-    robot time), ``poll_s`` (how often a wait re-checks the stream)."""
+    robot time), ``observe_timeout_s`` (wall seconds an observe waits for a usable cloud before
+    the mission ends with that error), ``poll_s`` (how often a wait re-checks the stream)."""
 
     map_frame: str = "map"
     camera_frame: str = ""
     queue: int = 100
     execute_timeout_s: float = 10.0
+    observe_timeout_s: float = 60.0
     poll_s: float = 0.05
     tolerance_s: float = 0.1
 
@@ -158,6 +164,8 @@ class LiveWorld:
     def observe(self) -> Sensing:
         warned: set[str] = set()
         self._report("observing")
+        deadline = time.monotonic() + self.config.observe_timeout_s
+        problem = ""
         while True:
             with self._cond:
                 self._check_stopped()
@@ -187,6 +195,11 @@ class LiveWorld:
             if problem and problem not in warned:
                 warned.add(problem)
                 self._report("observing", warning=problem)
+            if time.monotonic() > deadline:
+                waited = f"{self.config.observe_timeout_s:g} s"
+                raise ObservationTimeoutError(
+                    f"no usable observation for {waited} ({problem or 'no cloud'}); the mission ends"
+                )
             with self._cond:
                 self._check_stopped()
                 self._cond.wait(self.config.poll_s)

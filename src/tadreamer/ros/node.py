@@ -308,6 +308,7 @@ PARAMS = {
     "~map_frame": ("map_frame", str),
     "~camera_frame": ("camera_frame", str),
     "~execute_timeout_s": ("execute_timeout_s", float),
+    "~observe_timeout_s": ("observe_timeout_s", float),
     "~tf_tolerance_s": ("tolerance_s", float),
     "~queue": ("queue", int),
 }
