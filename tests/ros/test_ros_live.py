@@ -54,13 +54,19 @@ def _ros_missing() -> str | None:
 
 
 @pytest.fixture(scope="module")
-def ros() -> None:
+def ros() -> Iterator[None]:
+    """ROS 1 is there (else skip, or fail under TADREAMER_REQUIRE_ROS=1); Debian's dist-packages,
+    which import_rospy may append to sys.path, leave it again after this module's tests."""
+    path = list(sys.path)
     missing = _ros_missing()
     if missing:
+        sys.path[:] = path
         why = f"ROS 1 is not installed ({missing}); see docs/ros.md"
         if os.environ.get(REQUIRE_ENV, "").strip() == "1":
             pytest.fail(f"{why}; {REQUIRE_ENV}=1 makes this a failure", pytrace=False)
         pytest.skip(why)
+    yield
+    sys.path[:] = path
 
 
 def _free_port() -> int:
