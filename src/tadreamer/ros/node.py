@@ -81,6 +81,9 @@ class Topics:
     markers: str = "/tadreamer/markers"
 
 
+#: Warnings and errors a status message carries (the newest; the log has them all).
+KEPT = 20
+
 MissionRunner = Callable[[LiveWorld, str, Callable[[Any], None]], Any]
 
 
@@ -274,14 +277,14 @@ class MissionNode:
             if stage is not None:
                 self._stage = stage
             if warning is not None:
-                self._warnings.append(warning)
+                self._warnings = [*self._warnings[-(KEPT - 1) :], warning]
                 self.rospy.logwarn(warning)
             if error is not None:
-                self._errors.append(error)
+                self._errors = [*self._errors[-(KEPT - 1) :], error]
                 self.rospy.logerr(error)
             w = self.world if hasattr(self, "world") else None
             doc = status_json(
-                self._stage, self._iteration, self._warnings[-20:], self._errors[-20:],
+                self._stage, self._iteration, self._warnings, self._errors,
                 mission=self._missions, clouds_received=w.clouds_received if w else 0,
                 clouds_dropped=w.clouds_dropped if w else 0,
                 last_cloud_stamp=None if w is None or w.last_cloud_stamp_ns is None
