@@ -107,15 +107,15 @@ def master(ros, tmp_path, monkeypatch) -> Iterator[str]:
                             start_new_session=True)  # fmt: skip
     proxy = xmlrpc.client.ServerProxy(uri)
 
-    def up() -> bool:
+    def up() -> bool:  # the master answers, and holds /use_sim_time (a half-started one may refuse)
         try:
-            return proxy.getSystemState("/test")[0] == 1
-        except OSError:
+            proxy.setParam("/test", "/use_sim_time", True)
+            return proxy.getParam("/test", "/use_sim_time")[0] == 1
+        except (OSError, xmlrpc.client.Error):
             return False
 
     try:
         _wait("roscore", up, 60)
-        proxy.setParam("/test", "/use_sim_time", True)
         yield uri
     finally:
         _stop(core)
