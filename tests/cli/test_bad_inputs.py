@@ -214,6 +214,7 @@ FOLDER_OUTPUTS = {
     "imagine --out": f"{IMAG} --scenario kfc",
     "sim render --out": SIM,
     "bench pipeline --keep": f"{BENCH_P} --out-json b.json",
+    "ros --out": "ros --config mission_noout.toml",
 }
 for label, base in FOLDER_OUTPUTS.items():
     flag = label.split()[-1]
@@ -417,6 +418,15 @@ for name, command, *expect in [
     ("mission: no output folder", "mission --config mission_noout.toml", "--out"),
     ("mission: --loop half", "mission --config mission_noout.toml --out m --loop half", "--loop"),
     ("mission: not a mission config", "mission --config config_bad.toml", "config_bad.toml"),
+]:
+    case(name, command, *expect)
+
+# 5d. The ROS node: the run config and the arguments are checked before ROS is touched.
+for name, command, *expect in [
+    ("ros: missing config", "ros --config no.toml", "no.toml", "not found"),
+    ("ros: unknown [mission] key", "ros --config mission_key.toml", "mission.horizon", "unknown key"),
+    ("ros: unknown scenario", "ros --config mission_sim.toml", "moon"),
+    ("ros: a stray argument", "ros --config mission_noout.toml --bogus", "--bogus", "name:=value"),
 ]:
     case(name, command, *expect)
 
