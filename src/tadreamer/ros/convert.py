@@ -109,11 +109,11 @@ def marker_specs(trajectory: Trajectory | None, route: Waypoints | None) -> list
     out: list[MarkerSpec] = []
     if route is not None:
         for i, wp in enumerate(route):
-            bound = getattr(wp, "uncertainty_m", None)
-            ok = bound is not None and math.isfinite(float(bound)) and float(bound) > 0
-            scale = 2.0 * float(bound) if ok else WAYPOINT_M
+            bound = wp.uncertainty_m
+            ok = bound is not None and math.isfinite(bound) and bound > 0
+            scale = 2.0 * bound if bound is not None and ok else WAYPOINT_M
             rgba = AIR_RGBA if wp.mode is Mode.AIR else GROUND_RGBA
-            label = f"{i} {wp.mode.value}" + (f" ±{float(bound):.2f} m" if ok else "")
+            label = f"{i} {wp.mode.value}" + (f" ±{bound:.2f} m" if bound is not None and ok else "")
             out.append(MarkerSpec("waypoints", i, "sphere", _xyz(wp.position), scale, rgba, label))
     if trajectory is not None:
         k = 0
