@@ -183,6 +183,6 @@ def _write_marker(root: Path, spec: BatchSpec, executor: Executor, stamp: str) -
 
 
 def _machine() -> str:
-    from tadreamer.experiments.pipeline_bench import _machine as machine
+    from tadreamer.experiments.bench_context import machine
 
     return machine()

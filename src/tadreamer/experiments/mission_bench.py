@@ -21,18 +21,16 @@ order, in other processes or on Ray (:mod:`tadreamer.experiments.executor`).
 
 from __future__ import annotations
 
-import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tadreamer.errors import ValidationError
+from tadreamer.experiments.bench_context import load_average, machine, started_utc
 
 if TYPE_CHECKING:
     from tadreamer.experiments.executor import Executor, Outcome
@@ -279,15 +277,13 @@ def run_mission_bench(
 ) -> MissionBench:
     """Every (scenario, seed, loop) cell through ``executor`` (default in-process, in order)."""
     from tadreamer.experiments.executor import SerialExecutor, Task
-    from tadreamer.experiments.pipeline_bench import _machine
 
     bad = [lp for lp in loops if lp not in LOOPS]
     if bad or not loops:
         raise ValidationError(f"unknown or no loops {bad}; expected some of: {', '.join(LOOPS)}")
     opts = options or MissionBenchOptions()
     say = progress or (lambda _line: None)
-    stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    stamp, load = started_utc(), load_average()
     started = time.perf_counter()
     tasks = [
         Task(run_cell, (name, seed, loop, opts), name=f"{name}-seed{seed}-{loop}")
@@ -310,4 +306,4 @@ def run_mission_bench(
 
     outcomes = (executor or SerialExecutor()).run(tasks, on_result=done)
     cells = tuple(o.unwrap() for o in outcomes)
-    return MissionBench(cells, opts, stamp, _machine(), tuple(load), time.perf_counter() - started)  # type: ignore[arg-type]
+    return MissionBench(cells, opts, stamp, machine(), load, time.perf_counter() - started)

@@ -22,17 +22,16 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import platform
 import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from tadreamer.experiments.bench_context import load_average, machine, started_utc
 
 if TYPE_CHECKING:
     from tadreamer.experiments.executor import Executor, Outcome
@@ -277,8 +276,7 @@ def run_pipeline_bench(
 
     opts = options or BenchOptions()
     say = progress or (lambda _line: None)
-    stamp = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    stamp, load = started_utc(), load_average()
     started = time.perf_counter()
     tasks = [
         Task(run_cell, (name, seed, opts), name=f"{name}-seed{seed}") for name in scenarios for seed in seeds
@@ -294,17 +292,5 @@ def run_pipeline_bench(
 
     outcomes = (executor or SerialExecutor()).run(tasks, on_result=done)
     cells = tuple(o.unwrap() for o in outcomes)  # a cell that raised is a bug: raise it, in order
-    return PipelineBench(cells, opts, stamp, _machine(), tuple(load), time.perf_counter() - started)  # type: ignore[arg-type]
+    return PipelineBench(cells, opts, stamp, machine(), load, time.perf_counter() - started)
 
-
-def _machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} cores"

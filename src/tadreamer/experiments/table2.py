@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import platform
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tadreamer.errors import ValidationError
+from tadreamer.experiments.bench_context import cpu_model
 from tadreamer.frames import FloatArray, start_to_cam
 from tadreamer.reconstruct import fuse_reconstruction, reconstruction_waypoints
 from tadreamer.sim.camera import camera_pose
@@ -376,18 +376,6 @@ def _pair(made: float, marde: float) -> str:
     return f"{made:.3f} / {marde:.2f}"
 
 
-def _machine() -> str:
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return model
-
 
 def run_table2(
     config: Table2Config | None = None,
@@ -418,7 +406,7 @@ def run_table2(
         run, scenario_cells_ = outcome.unwrap()
         runs.append(run)
         cells.extend(scenario_cells_)
-    return Table2Result(cfg, tuple(cells), tuple(runs), stamp, _machine(), time.perf_counter() - started)
+    return Table2Result(cfg, tuple(cells), tuple(runs), stamp, cpu_model(), time.perf_counter() - started)
 
 
 def _say_cells(say: Callable[[str], None], run: ScenarioRun, cells: Sequence[Table2Cell]) -> None:
