@@ -356,3 +356,26 @@ def test_a_stage_records_each_file_of_its_folder_and_a_rerun_replaces_only_its_o
     entry = run.pop_stage("plan")
     assert entry["status"] == "ok" and run.stage_record("plan") is None
     assert "plan" not in RunDirectory.open(tmp_path / "run").manifest["stages"]
+
+
+def test_a_stage_killed_mid_write_may_replace_what_it_left_but_not_older_files(tmp_path):
+    """SIGKILL inside a stage leaves its entry 'running' and files it never recorded: a resume
+    may replace those (written after the stage started), never a file that was there before."""
+    run = RunDirectory.create(tmp_path / "run")
+    folder = tmp_path / "run" / "observation"
+    folder.mkdir()
+    older = folder / "mine.txt"
+    older.write_text("the user's")
+    os.utime(older, (1.0e9, 1.0e9))  # long before the stage started
+    stage = run.timed_stage("observation")
+    stage.__enter__()  # killed inside the body: never exits
+    (folder / "camera.json").write_text("{half")
+    resumed = RunDirectory.open(tmp_path / "run")
+    assert resumed.stage_record("observation").status == "running"
+    with pytest.raises(InputFileError, match=r"mine\.txt: was not written by this run's 'observation'"):
+        resumed.check_replaceable("observation", folder)
+    older.unlink()
+    resumed.check_replaceable("observation", folder)  # only the killed stage's own file is left
+    with run.timed_stage("calibrate"):
+        pass
+    assert "started" not in RunDirectory.open(tmp_path / "run").manifest["stages"]["calibrate"]

@@ -333,7 +333,10 @@ class RunDirectory:
             return
         record = self.stage_record(stage)
         recorded = dict(record.outputs) if record is not None else {}
+        killed_at = _killed_stage_start(record)
         for rel, file in _visible_files(root):
+            if killed_at is not None and file.stat().st_mtime >= killed_at:
+                continue  # written by this stage's own run that was killed before recording it
             key = self.relative(root / rel)
             digest = recorded.get(key)
             if digest is None:
@@ -372,7 +375,9 @@ class RunDirectory:
         """
         entry = self.manifest.setdefault("stages", {}).setdefault(stage, {})
         entry.pop("seconds", None)
-        entry.update(info, status="running", inputs=dict(inputs or {}))
+        # when it started (epoch s), while it runs: what a killed stage left unrecorded in its own
+        # folder is newer than this, and a resume may replace it (check_replaceable)
+        entry.update(info, status="running", inputs=dict(inputs or {}), started=time.time())
         entry.setdefault("outputs", {})
         self.save()
         start = time.perf_counter()
@@ -380,8 +385,10 @@ class RunDirectory:
             yield StageOutputs(self, stage)
         except BaseException as exc:
             status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+            entry.pop("started", None)
             self.record_stage(stage, status=status, seconds=time.perf_counter() - start)
             raise
+        entry.pop("started", None)
         self.record_stage(stage, status="ok", seconds=time.perf_counter() - start)
 
     def set_status(self, status: str) -> None:
@@ -391,3 +398,12 @@ class RunDirectory:
     def save(self) -> None:
         self.manifest["updated"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         write_json_atomic(self.root / MANIFEST, self.manifest)
+
+
+def _killed_stage_start(record: StageRecord | None) -> float | None:
+    """When ``record``'s stage started, if it is still marked running (the process was killed
+    mid-stage), else None."""
+    if record is None or record.status != "running":
+        return None
+    started = record.info.get("started")
+    return float(started) if isinstance(started, int | float) else None
