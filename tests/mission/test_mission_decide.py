@@ -50,6 +50,8 @@ def test_horizontal_and_vertical_tolerances_are_separate():
         ({"iterations": 5}, "max_iterations (5)"),
         ({"robot_s": 100.0}, "max_robot_s (100 s)"),
         ({"wall_s": 61.0}, "max_wall_s (60 s)"),
+        ({"requested": "cancelled on /tadreamer/cancel"}, "cancelled on /tadreamer/cancel"),
+        ({"halted": "the recording ends at 2.93 s"}, "the recording ends at 2.93 s"),
     ],
 )
 def test_each_stop_condition_says_why(kw, reason):
@@ -68,3 +70,10 @@ def test_a_plan_that_ends_where_the_last_one_did_stops_the_loop():
     assert d.action == "stop" and "get no closer" in d.reason
     assert _decide(finished=True, stalled=False).action == "continue"
     assert _decide(finished=True, stalled=True, goal_offset=AT_GOAL).action == "reached"
+
+
+def test_a_stop_from_outside_or_the_world_yields_to_a_reached_goal_and_a_collision():
+    outside = {"requested": "cancelled", "halted": "the recording ends"}
+    assert _decide(finished=True, goal_offset=AT_GOAL, **outside).action == "reached"
+    assert _decide(collision=True, **outside).reason == "collision"
+    assert _decide(**outside).reason == "cancelled"

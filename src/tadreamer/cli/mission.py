@@ -9,8 +9,23 @@ from typing import Annotated, Any
 import typer
 
 from tadreamer.cli.common import ForceOption, QuietOption, Steps, console, handle_errors, preflight
+from tadreamer.cli.replay import (
+    BagOption,
+    CameraInfoTopicOption,
+    CloudTopicOption,
+    DurationOption,
+    ExtrinsicsOption,
+    ImageTopicOption,
+    InstructionOption,
+    MinConfidenceOption,
+    OdomTopicOption,
+    StartOption,
+    TCamSensorOption,
+    TfTopicOption,
+    replay_flags,
+)
 
-_SUMMARY = "Closed-loop mission (simulated): observe, replan."
+_SUMMARY = "Closed-loop mission (simulated, or replayed over a bag): observe, replan."
 
 
 @handle_errors
@@ -31,6 +46,18 @@ def mission_command(
             help="'closed' (replan as the map grows) or 'open' (plan once); default: \\[mission] loop.",
         ),
     ] = None,
+    bag: BagOption = None,
+    instruction: InstructionOption = None,
+    cloud_topic: CloudTopicOption = None,
+    image_topic: ImageTopicOption = None,
+    odom_topic: OdomTopicOption = None,
+    camera_info_topic: CameraInfoTopicOption = None,
+    tf_topic: TfTopicOption = None,
+    start: StartOption = 0.0,
+    duration: DurationOption = None,
+    min_confidence: MinConfidenceOption = None,
+    extrinsics: ExtrinsicsOption = None,
+    t_cam_sensor: TCamSensorOption = None,
     force: ForceOption = False,
     quiet: QuietOption = False,
 ) -> None:
@@ -39,7 +66,12 @@ def mission_command(
 
     Writes OUT/observation/ (the first frame as the loop saw it) and OUT/mission/: iter-K/ per
     iteration (map update, calibration, remaining route, trajectory), executed.json, truth.json (the
-    true path), summary.json and map.ply. Exit 0 when the mission succeeded, 1 otherwise."""
+    true path), summary.json and map.ply. Exit 0 when the mission succeeded, 1 otherwise.
+
+    With --bag FILE the world is the recording instead: the loop replans at each new cloud over the
+    robot's recorded motion (the imagination: \\[mission.sim]'s sim backends). The same files, no
+    truth.json; summary.json's "replay" says what can be checked (each plan's end against the
+    calibrated goal, the bounds, the replans); no verdict. Exit 0 when the replay ran."""
     from tadreamer.errors import ConfigError
     from tadreamer.experiments.mission_bench import simulated_mission
     from tadreamer.io.atomic import staged_directory
@@ -57,6 +89,16 @@ def mission_command(
         if loop not in LOOPS:
             raise ConfigError(f"--loop must be one of {', '.join(LOOPS)}, got {loop!r}")
         settings = dataclasses.replace(settings, loop=loop)
+    replay = replay_flags(
+        bag, instruction=instruction, cloud_topic=cloud_topic, image_topic=image_topic,
+        odom_topic=odom_topic, camera_info_topic=camera_info_topic, tf_topic=tf_topic, start=start,
+        duration=duration, min_confidence=min_confidence, extrinsics=extrinsics, t_cam_sensor=t_cam_sensor,
+    )  # fmt: skip
+    if replay is not None:
+        from tadreamer.cli.replay import replay_mission
+
+        replay_mission(config, spec, settings, target, replay, force=force, quiet=quiet)
+        return
     from tadreamer.sim.world import DYNAMIC_VARIANTS
 
     if spec.scenario not in DYNAMIC_VARIANTS:

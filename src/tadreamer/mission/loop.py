@@ -15,7 +15,9 @@ Steps of :func:`run_mission`:
    observing every ``check_s``: each new frame grows the map, and a return inside the robot's body
    on the plan ahead ends the step at once.
 3. :func:`decide` says what next: the goal reached in the expected mode, a stop condition
-   (collision, iterations, robot time, wall time, no plan) or another iteration.
+   (collision, iterations, robot time, wall time, no plan, a stop asked for from outside, an
+   execution the world ended, such as a recording's end) or another iteration. A robot found
+   off its command (:data:`OFF_COMMAND_M`) is planned for from where it is.
 
 The open loop is step 0, one plan on the first frame and its execution to the end: the paper's
 one-shot pipeline, for comparison. Each iteration is a frozen :class:`Iteration` record; files are
@@ -76,6 +78,10 @@ STALL_M = 0.05
 MIN_AHEAD_S = 0.1
 #: A decision point this close (s) before a take-off or landing moves past it.
 SETTLE_S = 1.0
+#: A robot this far (m, x-y) from where its command puts it is not following it (a replayed
+#: recording goes its own way; a tracking controller stays within centimetres, the simulator's
+#: within 8 cm): the loop plans from where the robot is instead of braking on the command.
+OFF_COMMAND_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -99,10 +105,14 @@ def decide(
     config: MissionConfig,
     no_plan: str | None = None,
     stalled: bool = False,
+    requested: str | None = None,
+    halted: str | None = None,
 ) -> Decision:
     """The loop's next step from its state (a pure function, so every branch is testable):
     a collision stops; the end of the command within ``tolerance`` of the goal (horizontally and
-    vertically) in the expected mode is the goal reached; the end of a command where the last one
+    vertically) in the expected mode is the goal reached; a stop asked for from outside
+    (``requested``, e.g. a cancel) or an execution the world ended for its own reason (``halted``,
+    e.g. the end of a recording) stops with that reason; the end of a command where the last one
     ended too (``stalled``: replanning gets no closer) stops; no plan, or the iteration, robot-time
     or wall-time limit stops; else another iteration."""
     if collision:
@@ -113,6 +123,10 @@ def decide(
             return Decision("reached", f"at the goal ({off_xy:.2f} m, Δz {off_z:.2f} m)")
         if config.loop == "open":
             return Decision("stop", "the plan ended at the goal in the wrong mode")
+    if requested is not None:
+        return Decision("stop", requested)
+    if halted is not None:
+        return Decision("stop", halted)
     if no_plan is not None:
         return Decision("stop", f"no plan: {no_plan}")
     if finished and stalled:
@@ -255,10 +269,13 @@ def run_mission(
     *,
     calibration: CalibrationOptions | None = None,
     on_iteration: Callable[[Iteration], None] | None = None,
+    stop: Callable[[], str | None] | None = None,
 ) -> MissionResult:
     """Run one mission in ``world`` (see the module docstring); ``on_iteration`` gets each record
-    as it is made (files, progress). Planning failures and stop conditions end it with a reason;
-    bad arguments raise ValidationError."""
+    as it is made (files, progress). ``stop()`` is asked at each decision point (before a command
+    is executed, and when deciding after it): a reason ends the mission there (a cancel).
+    Planning failures and stop conditions end it with a reason; bad arguments raise
+    ValidationError."""
     cfg = config or MissionConfig()
     started = time.perf_counter()
     # 0. the first observation, the imagined route, the first map
@@ -293,6 +310,8 @@ def run_mission(
         t_begin = float(state.t)
         # 1. re-calibrate, move the route, plan from the commanded state
         stopping: Trajectory | None = None
+        if command is not None and _off_command(command, done_on_command, state.position):
+            command = None  # the robot went its own way: plan from where it is
         if command is None:
             p_cmd, mode_cmd = state.position, state.mode
         else:  # plan from where the robot comes to rest on the path it is executing
@@ -370,7 +389,10 @@ def run_mission(
         # 2. execute to the next decision point, observing on the way
         until, stopped_by = 0.0, "no plan"
         executing: Trajectory | None = None
-        if no_plan is None and command is not None:
+        requested = stop() if stop is not None else None
+        if requested is not None:
+            stopped_by = "stop requested"
+        elif no_plan is None and command is not None:
             t_exec = time.perf_counter()
             remaining_cmd = tail(command, done_on_command) if done_on_command > 0 else command
             executing = remaining_cmd
@@ -412,6 +434,9 @@ def run_mission(
             stalled = last_end is not None and float(np.linalg.norm(end - last_end)) < STALL_M
             last_end = end
         robot_s = float(state.t)
+        if requested is None and stop is not None:
+            requested = stop()
+        halted = executed[-1].stopped if executing is not None and not collision else None
         decision = decide(
             finished=finished,
             goal_offset=np.asarray(state.position) - goal,
@@ -424,6 +449,8 @@ def run_mission(
             config=cfg,
             no_plan=no_plan,
             stalled=stalled,
+            requested=requested,
+            halted=halted,
         )
         if decision.action != "continue" or cfg.loop == "open":
             if decision.action == "continue":
@@ -509,6 +536,12 @@ def _deceleration(robot: RobotConfig, mode: Mode) -> float:
     return BRAKE_FRACTION * float(limits.max_acceleration)
 
 
+def _off_command(command: Trajectory, at: float, position: FloatArray) -> bool:
+    """Whether the robot is farther than :data:`OFF_COMMAND_M` (x-y) from the command at ``at``."""
+    p, _, _, _, _ = state_at(command, at)
+    return float(np.hypot(*(np.asarray(position)[:2] - p[:2]))) > OFF_COMMAND_M
+
+
 def _free_ahead(command: Trajectory, at: float, measured: MeasuredMap, robot: RobotConfig) -> bool:
     """Whether the command still has motion ahead and nothing measured lies on it."""
     if float(command.t[-1]) - at < MIN_AHEAD_S:
@@ -543,8 +576,8 @@ def _execute(
         executed.append(execution)
         state = execution.final
         done = until
-        if execution.stopped == "collision":
-            return done, "collision", measured, update, state, True, map_s
+        if execution.stopped is not None:  # a collision, or the world's own reason (a recording's end)
+            return done, execution.stopped, measured, update, state, execution.stopped == "collision", map_s
         seen: Sensing = world.observe()
         points = seen.cloud_in_world()
         t0 = time.perf_counter()
