@@ -4,6 +4,7 @@
      export ROS_PACKAGE_PATH=$PWD/examples/ros:$ROS_PACKAGE_PATH   # the tadreamer_ros package beside this file
      roslaunch examples/tadreamer.launch config:=$PWD/run.toml
      rostopic pub -1 /tadreamer/instruction std_msgs/String "data: 'Go to the spot just behind the red box.'"
+     rostopic pub -1 /tadreamer/cancel std_msgs/Empty "{}"   # stop it at its next decision point
 
      With a recorded bag instead of the robot: sim_time:=true, and play the bag with its clock
      (rosbag play, option clock). -->
@@ -17,6 +18,9 @@
   <arg name="image" default="/odin1/image_undistort"/>
   <arg name="odometry" default="/odin1/odometry"/>
   <arg name="camera_info" default="/odin1/camera_info"/>
+  <!-- the node's own inputs -->
+  <arg name="instruction" default="/tadreamer/instruction" doc="std_msgs/String: starts a mission"/>
+  <arg name="cancel" default="/tadreamer/cancel" doc="std_msgs/Empty: stops it at its next decision point"/>
 
   <param name="/use_sim_time" value="$(arg sim_time)"/>
   <node name="tadreamer" pkg="tadreamer_ros" type="tadreamer_node" args="--config $(arg config)"
@@ -31,5 +35,7 @@
     <remap from="/odin1/image_undistort" to="$(arg image)"/>
     <remap from="/odin1/odometry" to="$(arg odometry)"/>
     <remap from="/odin1/camera_info" to="$(arg camera_info)"/>
+    <remap from="/tadreamer/instruction" to="$(arg instruction)"/>
+    <remap from="/tadreamer/cancel" to="$(arg cancel)"/>
   </node>
 </launch>

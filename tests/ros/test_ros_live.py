@@ -95,31 +95,34 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(10)
 
 
-@pytest.fixture
-def master(ros, tmp_path, monkeypatch) -> Iterator[str]:
+@pytest.fixture(scope="module")
+def master(ros, tmp_path_factory) -> Iterator[str]:
+    """One roscore for the module's tests: rospy joins one master per process (init_node once)."""
+    home = tmp_path_factory.mktemp("roscore")
     port = _free_port()
     uri = f"http://127.0.0.1:{port}"
-    for key, value in {"ROS_MASTER_URI": uri, "ROS_HOSTNAME": "127.0.0.1", "ROS_HOME": str(tmp_path / "ros"),
-                       "ROS_LOG_DIR": str(tmp_path / "ros" / "log")}.items():  # fmt: skip
-        monkeypatch.setenv(key, value)
-    log = open(tmp_path / "roscore.log", "w")  # noqa: SIM115
-    core = subprocess.Popen(["roscore", "-p", str(port)], stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)  # fmt: skip
-    proxy = xmlrpc.client.ServerProxy(uri)
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        for key, value in {"ROS_MASTER_URI": uri, "ROS_HOSTNAME": "127.0.0.1", "ROS_HOME": str(home / "ros"),
+                           "ROS_LOG_DIR": str(home / "ros" / "log")}.items():  # fmt: skip
+            monkeypatch.setenv(key, value)
+        log = open(home / "roscore.log", "w")  # noqa: SIM115
+        core = subprocess.Popen(["roscore", "-p", str(port)], stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)  # fmt: skip
+        proxy = xmlrpc.client.ServerProxy(uri)
 
-    def up() -> bool:  # the master answers, and holds /use_sim_time (a half-started one may refuse)
+        def up() -> bool:  # the master answers, and holds /use_sim_time (a half-started one may refuse)
+            try:
+                proxy.setParam("/test", "/use_sim_time", True)
+                return proxy.getParam("/test", "/use_sim_time")[0] == 1
+            except (OSError, xmlrpc.client.Error):
+                return False
+
         try:
-            proxy.setParam("/test", "/use_sim_time", True)
-            return proxy.getParam("/test", "/use_sim_time")[0] == 1
-        except (OSError, xmlrpc.client.Error):
-            return False
-
-    try:
-        _wait("roscore", up, 60)
-        yield uri
-    finally:
-        _stop(core)
-        log.close()
+            _wait("roscore", up, 60)
+            yield uri
+        finally:
+            _stop(core)
+            log.close()
 
 
 def _sample_bag(path: Path):
@@ -132,14 +135,28 @@ def _sample_bag(path: Path):
     return module.make_sample_bag(path, frames=30, camera=CameraConfig(96, 72, 80.0))
 
 
-def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sigint(master, tmp_path):
+def _publish_map_to_odom():
+    """Latch T_MAP_ODOM on /tf_static (the publisher is returned: it must stay alive)."""
     import rospy
     from geometry_msgs.msg import TransformStamped
-    from nav_msgs.msg import Path as PathMsg
-    from std_msgs.msg import String
     from tf2_msgs.msg import TFMessage
 
     from tadreamer.frames import quaternion_from_rotation
+
+    tf_static = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
+    edge = TransformStamped()
+    edge.header.frame_id, edge.child_frame_id = "map", "odom"
+    tr = edge.transform
+    tr.translation.x, tr.translation.y, tr.translation.z = T_MAP_ODOM[:3, 3]
+    tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = quaternion_from_rotation(T_MAP_ODOM[:3, :3])
+    tf_static.publish(TFMessage(transforms=[edge]))
+    return tf_static
+
+
+def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sigint(master, tmp_path):
+    import rospy
+    from nav_msgs.msg import Path as PathMsg
+    from std_msgs.msg import String
 
     sample = _sample_bag(tmp_path / "odin1.bag")
     assert (tmp_path / "odin1.bag").read_bytes()[:13] == b"#ROSBAG V2.0\n"  # ROS 1, as rosbag plays it
@@ -164,15 +181,7 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
         rospy.Subscriber(
             "/tadreamer/status", String, lambda m: status.append((time.monotonic(), json.loads(m.data)))
         )
-        tf_static = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
-        edge = TransformStamped()
-        edge.header.frame_id, edge.child_frame_id = "map", "odom"
-        tr = edge.transform
-        tr.translation.x, tr.translation.y, tr.translation.z = T_MAP_ODOM[:3, 3]
-        tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = quaternion_from_rotation(
-            T_MAP_ODOM[:3, :3]
-        )
-        tf_static.publish(TFMessage(transforms=[edge]))
+        tf_static = _publish_map_to_odom()  # noqa: F841 (kept alive: it latches)
 
         def alive() -> None:
             if node.poll() is not None:
@@ -240,6 +249,82 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
         node.send_signal(signal.SIGINT)
         assert node.wait(30) == 0
         assert "shut down" in (tmp_path / "node.log").read_text()
+    finally:
+        for p in plays:
+            _stop(p)
+        _stop(node)
+        node_log.close()
+
+
+def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_takes_the_next(master, tmp_path):
+    import rospy
+    from nav_msgs.msg import Path as PathMsg
+    from std_msgs.msg import Empty, String
+
+    sample = _sample_bag(tmp_path / "odin1.bag")
+    config = tmp_path / "run.toml"
+    config.write_text('[mission]\nhorizon_s = 1.0\ncheck_s = 0.5\nmax_iterations = 5\n'
+                      '[mission.sim]\nscenario = "red-box-1"\n')  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    node_log = open(tmp_path / "node.log", "w")  # noqa: SIM115
+    node = subprocess.Popen(
+        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2",
+         "/tadreamer/cancel:=/robot/stop"],
+        stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+    )  # fmt: skip
+    plays: list[subprocess.Popen] = []
+    try:
+        rospy.init_node("tadreamer_test", anonymous=True, disable_signals=True)
+        paths: list[tuple[float, PathMsg]] = []
+        status: list[tuple[float, dict]] = []
+        rospy.Subscriber("/tadreamer/path", PathMsg, lambda m: paths.append((time.monotonic(), m)))
+        rospy.Subscriber(
+            "/tadreamer/status", String, lambda m: status.append((time.monotonic(), json.loads(m.data)))
+        )
+        tf_static = _publish_map_to_odom()  # noqa: F841 (kept alive: it latches)
+
+        def alive() -> None:
+            if node.poll() is not None:
+                log = (tmp_path / "node.log").read_text()
+                raise AssertionError(f"the node exited ({node.returncode}): {log}")
+
+        def stage(name: str, mission: int = 1) -> Callable[[], bool]:
+            return lambda: any(s["stage"] == name and s.get("mission") == mission for _, s in status)
+
+        _wait("the node's status", lambda: any(s["stage"] == "waiting for an instruction" for _, s in status),
+              120, alive)  # fmt: skip
+        instruction = rospy.Publisher("/tadreamer/instruction", String, queue_size=1, latch=True)
+        cancel = rospy.Publisher("/robot/stop", Empty, queue_size=1)  # the cancel topic, remapped
+        _wait("the node to subscribe", lambda: instruction.get_num_connections() > 0, 30, alive)
+        _wait("the cancel subscription", lambda: cancel.get_num_connections() > 0, 30, alive)
+        instruction.publish(String(data=sample.instruction))
+        _wait("the mission to start", stage("started"), 30, alive)
+
+        def play(*args: str) -> subprocess.Popen:
+            cmd = ["rosbag", "play", "--clock", "-q", *args, str(sample.path)]
+            p = subprocess.Popen(
+                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True
+            )
+            plays.append(p)
+            return p
+
+        play("-u", "1.0").wait(60)
+        _wait("the first Path", lambda: len(paths) >= 1, 400, alive)
+        cancel.publish(Empty())  # while iteration 0 executes
+        _wait("the cancel's status", stage("cancelling"), 30, alive)
+        play("-s", "1.0")  # its clouds end iteration 0: the decision point
+        _wait("the cancelled mission", stage("cancelled"), 400, alive)
+        last = next(s for _, s in status if s["stage"] == "cancelled")
+        assert last["reason"] == "cancelled on the cancel topic" and last["decision"] == "stop"
+        assert last["iteration"] == 0 and last["iterations"] == 1 and not last["errors"]
+        assert not any(s["stage"] == "iteration" and s["iteration"] > 0 for _, s in status)  # no replan
+        _wait("the empty Path", lambda: len(paths[-1][1].poses) == 0, 10, alive)
+        assert paths[-1][1].header.frame_id == "map"
+        # the node takes the next instruction
+        instruction.publish(String(data=sample.instruction))
+        _wait("the next mission", stage("started", mission=2), 30, alive)
+        node.send_signal(signal.SIGINT)
+        assert node.wait(30) == 0
     finally:
         for p in plays:
             _stop(p)

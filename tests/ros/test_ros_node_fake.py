@@ -95,7 +95,7 @@ def fake_ros(monkeypatch):
         "geometry_msgs.msg": {"PoseStamped": Msg},
         "nav_msgs.msg": {"Odometry": Msg, "Path": PathMsg},
         "sensor_msgs.msg": {"CameraInfo": Msg, "Image": Msg, "PointCloud2": Msg},
-        "std_msgs.msg": {"String": Msg},
+        "std_msgs.msg": {"Empty": Msg, "String": Msg},
         "tf2_msgs.msg": {"TFMessage": Msg},
         "visualization_msgs.msg": {"Marker": MarkerMsg, "MarkerArray": MarkerArrayMsg},
     }
@@ -120,7 +120,7 @@ def test_messages_in_a_mission_and_its_path_modes_markers_and_status_out(fake_ro
 
     seen: list[Any] = []
 
-    def mission(world: Any, instruction: str, on_iteration: Any) -> Any:
+    def mission(world: Any, instruction: str, on_iteration: Any, stop: Any) -> Any:
         seen.append(world.observe())
         done = world.execute(command(), 1.0)
         record = {"index": 0, "route": None, "warnings": ("a note",), "plan_error": None,
@@ -172,7 +172,7 @@ def test_a_bad_message_is_a_warning_and_a_failing_mission_a_status_error(fake_ro
     from tadreamer.errors import ValidationError
     from tadreamer.ros.node import MissionNode
 
-    def mission(world: Any, instruction: str, on_iteration: Any) -> Any:
+    def mission(world: Any, instruction: str, on_iteration: Any, stop: Any) -> Any:
         raise ValidationError("the imagined reconstruction has no valid depth")
 
     node = MissionNode(fake_ros, mission, LiveWorldConfig())
@@ -188,3 +188,59 @@ def test_a_bad_message_is_a_warning_and_a_failing_mission_a_status_error(fake_ro
     fake_ros.feed("/tadreamer/instruction", Msg(data="again"))
     node._worker.join(10.0)
     assert json.loads(fake_ros.published["/tadreamer/status"][-1].data)["mission"] == 2
+
+
+def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_waits_for_the_next(fake_ros):
+    import threading
+
+    from tadreamer.ros.node import CANCELLED, MissionNode
+
+    at_decision = threading.Event()
+    go_on = threading.Event()
+    asked: list[str | None] = []
+
+    def result(reason: str, iterations: int) -> Any:
+        decision = types.SimpleNamespace(action="stop", reason=reason)
+        return types.SimpleNamespace(decision=decision, iterations=[None] * iterations)
+
+    def mission(world: Any, instruction: str, on_iteration: Any, stop: Any) -> Any:
+        """Decision points as the loop has them: each iteration ends by asking ``stop()``."""
+        for k in range(50):
+            record = {"index": k, "route": None, "warnings": (), "plan_error": None, "stopped_by": "horizon",
+                      "until": 1.0, "seconds": {}, "command": None}  # fmt: skip
+            on_iteration(types.SimpleNamespace(**record))
+            asked.append(stop())
+            if asked[-1] is not None:
+                return result(asked[-1], k + 1)
+            if k == 1:
+                at_decision.set()
+                go_on.wait(10.0)
+        return result("ran out", 50)
+
+    node = MissionNode(fake_ros, mission, LiveWorldConfig())
+    assert "/tadreamer/cancel" in fake_ros.callbacks  # subscribed by default (remappable as the others)
+    fake_ros.feed("/tadreamer/cancel", Msg())  # nothing runs: ignored, said so
+    status = fake_ros.published["/tadreamer/status"]
+    assert "no mission is running; the cancel was ignored" in json.loads(status[-1].data)["warnings"]
+    fake_ros.feed("/tadreamer/instruction", Msg(data="go"))
+    assert at_decision.wait(10.0)
+    fake_ros.feed("/tadreamer/cancel", Msg())  # while iteration 1 executes
+    cancelling = json.loads(status[-1].data)
+    assert cancelling["stage"] == "cancelling" and "next decision point" in cancelling["reason"]
+    go_on.set()
+    node._worker.join(10.0)
+    assert asked == [None, None, CANCELLED]  # the next decision point stopped it, not a later one
+    last = json.loads(status[-1].data)
+    assert last["stage"] == "cancelled" and last["reason"] == CANCELLED and last["iterations"] == 3
+    assert not last["errors"]
+    path = fake_ros.published["/tadreamer/path"][-1]  # nothing more to follow
+    assert path.poses == [] and path.header.frame_id == "map"
+    assert json.loads(fake_ros.published["/tadreamer/modes"][-1].data) == []
+    # the node waits for the next instruction; that mission is not cancelled by the old cancel
+    asked.clear()
+    at_decision.clear()
+    fake_ros.feed("/tadreamer/instruction", Msg(data="again"))
+    assert at_decision.wait(10.0)
+    node._worker.join(10.0)
+    assert asked[:2] == [None, None] and len(asked) == 50
+    assert json.loads(status[-1].data)["stage"] == "done" and json.loads(status[-1].data)["mission"] == 2

@@ -33,8 +33,9 @@ def ros_command(
 ) -> None:
     """Subscribe to the Odin1 topics (/odin1/cloud_raw, /odin1/image_undistort, /odin1/odometry,
     /odin1/camera_info, /tf, /tf_static), start a mission on each std_msgs/String on
-    /tadreamer/instruction, and publish /tadreamer/path (nav_msgs/Path, map frame),
-    /tadreamer/modes (JSON list, one mode per pose), /tadreamer/status (JSON) and
+    /tadreamer/instruction (a std_msgs/Empty on /tadreamer/cancel stops it at its next decision
+    point, says so on the status and publishes an empty Path), and publish /tadreamer/path
+    (nav_msgs/Path, map frame), /tadreamer/modes (JSON list, one mode per pose), /tadreamer/status (JSON) and
     /tadreamer/markers. ROS arguments follow: remappings (`/odin1/cloud_raw:=/my/cloud`) and the
     private parameters `_map_frame:=map`, `_camera_frame:=` (default: the images' frame_id),
     `_execute_timeout_s:=10`, `_observe_timeout_s:=60`, `_tf_tolerance_s:=0.1`, `_queue:=100`.
@@ -59,10 +60,10 @@ def ros_command(
 
     missions = [0]
 
-    def mission(world: Any, instruction: str, on_iteration: Any) -> Any:
+    def mission(world: Any, instruction: str, on_iteration: Any, stop: Any) -> Any:
         if target is None:
             return run_mission(
-                world, imaginer_for(), instruction, robot, spec.mission, on_iteration=on_iteration
+                world, imaginer_for(), instruction, robot, spec.mission, on_iteration=on_iteration, stop=stop
             )
         missions[0] += 1
         while (target / f"mission-{missions[0]}").exists():  # never over an earlier mission's files
@@ -75,6 +76,7 @@ def ros_command(
             robot,
             spec.mission,
             on_iteration,
+            stop,
         )
 
     node = MissionNode(rospy, mission, world_config)
@@ -85,7 +87,14 @@ def ros_command(
 
 
 def _recorded_mission(
-    run: Path, world: Any, imaginer: Any, instruction: str, robot: Any, config: Any, on_iteration: Any
+    run: Path,
+    world: Any,
+    imaginer: Any,
+    instruction: str,
+    robot: Any,
+    config: Any,
+    on_iteration: Any,
+    stop: Any = None,
 ) -> Any:
     """One mission with its files in ``run`` (as `tadreamer mission` writes them), as it goes."""
     from tadreamer.mission import run_mission
@@ -110,7 +119,7 @@ def _recorded_mission(
         write_iteration(run, it)
         on_iteration(it)
 
-    result = run_mission(Recorded(), imaginer, instruction, robot, config, on_iteration=record)
+    result = run_mission(Recorded(), imaginer, instruction, robot, config, on_iteration=record, stop=stop)
     write_result(run, result, {"source": result.imagination.source, "instruction": instruction})
     return result
 

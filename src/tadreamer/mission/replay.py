@@ -253,10 +253,12 @@ def replay_summary(result: MissionResult, world: ReplayWorld) -> dict[str, Any]:
         )
     _, positions, _ = result.executed_samples()
     robot_to_goal = float(np.linalg.norm(positions[-1] - result.goal)) if len(positions) else None
+    read = world.recording.describe()
     return {
         "verdict": None,
         "why_no_verdict": "a recording has no ground truth; these are what can be checked",
-        **world.recording.describe(),
+        **read,
+        "notes": [*read["notes"], *world.notes],
         "replayed_s": world.replayed_s,
         "recording_ended": world.ended is not None,
         "clouds_used": world.clouds_used,
@@ -266,7 +268,6 @@ def replay_summary(result: MissionResult, world: ReplayWorld) -> dict[str, Any]:
         "last_plan_end_to_goal_m": plans[-1]["end_to_goal_m"] if plans else None,
         "robot_end_to_goal_m": robot_to_goal,
         "modes": "the command's: a recording has no locomotion mode",
-        "replay_notes": list(world.notes),
     }
 
 

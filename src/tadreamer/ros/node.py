@@ -4,6 +4,8 @@ Everything ROS-specific is here (message classes, rospy calls); the conversions 
 :mod:`tadreamer.ros.convert`, the world in :mod:`tadreamer.ros.live_world`, the tf tree in
 :mod:`tadreamer.ros.tf_buffer`. Callbacks only decode and enqueue; the mission (imagination,
 calibration, planning) runs in one worker thread, so a model call never blocks a callback.
+A std_msgs/Empty on the cancel topic stops the running mission at its next decision point (the
+loop asks before each execution and when deciding); the node then waits for the next instruction.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ class Topics:
     tf: str = "/tf"
     tf_static: str = "/tf_static"
     instruction: str = "/tadreamer/instruction"
+    cancel: str = "/tadreamer/cancel"
     path: str = "/tadreamer/path"
     modes: str = "/tadreamer/modes"
     status: str = "/tadreamer/status"
@@ -83,21 +86,26 @@ class Topics:
 
 #: Warnings and errors a status message carries (the newest; the log has them all).
 KEPT = 20
+#: The reason a cancelled mission stops with (its ``decision.reason``).
+CANCELLED = "cancelled on the cancel topic"
 
-MissionRunner = Callable[[LiveWorld, str, Callable[[Any], None]], Any]
+#: ``run(world, instruction, on_iteration, stop)``: ``stop()`` is the loop's ``stop`` (a reason
+#: once a cancel came, else None).
+MissionRunner = Callable[[LiveWorld, str, Callable[[Any], None], Callable[[], str | None]], Any]
 
 
 class MissionNode:
     """One ROS node: a :class:`LiveWorld` fed by the subscriptions and one mission at a time.
 
-    ``run_mission(world, instruction, on_iteration)`` runs a whole mission (the CLI builds it from
-    the run config: the imaginer, the robot, the loop's settings)."""
+    ``run_mission(world, instruction, on_iteration, stop)`` runs a whole mission (the CLI builds it
+    from the run config: the imaginer, the robot, the loop's settings) and asks ``stop()`` at each
+    decision point: :data:`CANCELLED` once a cancel came for this mission, else None."""
 
     def __init__(self, rospy: ModuleType, run_mission: MissionRunner, config: LiveWorldConfig) -> None:
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Odometry, Path
         from sensor_msgs.msg import CameraInfo, Image, PointCloud2
-        from std_msgs.msg import String
+        from std_msgs.msg import Empty, String
         from tf2_msgs.msg import TFMessage
         from visualization_msgs.msg import Marker, MarkerArray
 
@@ -115,6 +123,7 @@ class MissionNode:
         self._errors: list[str] = []
         self._route: Any = None
         self._missions = 0
+        self._cancel = threading.Event()  # set by a cancel, for the running mission only
         t = self.topics
         self._pub_path = rospy.Publisher(t.path, Path, queue_size=1, latch=True)
         self._pub_modes = rospy.Publisher(t.modes, String, queue_size=1, latch=True)
@@ -129,6 +138,7 @@ class MissionNode:
             rospy.Subscriber(t.tf, TFMessage, self._on_tf, callback_args=False, queue_size=100),
             rospy.Subscriber(t.tf_static, TFMessage, self._on_tf, callback_args=True, queue_size=100),
             rospy.Subscriber(t.instruction, String, self._on_instruction, queue_size=1),
+            rospy.Subscriber(t.cancel, Empty, self._on_cancel, queue_size=1),
         ]
         self._report("waiting for an instruction")
 
@@ -190,6 +200,7 @@ class MissionNode:
             self._report(None, warning=f"a mission is running; instruction {text!r} ignored")
             return
         self.world.start_mission()
+        self._cancel.clear()
         worker = threading.Thread(target=self._mission, args=(text,), name="tadreamer-mission", daemon=True)
         with self._lock:
             self._missions += 1
@@ -197,12 +208,25 @@ class MissionNode:
             self._worker = worker
         worker.start()
 
+    def _on_cancel(self, msg: Any) -> None:
+        """Stop the running mission at its next decision point (it says so on the status topic)."""
+        with self._lock:
+            busy = self._worker is not None and self._worker.is_alive()
+        if not busy:
+            self._report(None, warning="no mission is running; the cancel was ignored")
+            return
+        self._cancel.set()
+        self._report("cancelling", reason="cancel received: the mission stops at its next decision point")
+
+    def _stop_requested(self) -> str | None:
+        return CANCELLED if self._cancel.is_set() else None
+
     # ------------------------------------------------------------------ the worker
 
     def _mission(self, instruction: str) -> None:
         self._report("started", instruction=instruction)
         try:
-            result = self._run(self.world, instruction, self._on_iteration)
+            result = self._run(self.world, instruction, self._on_iteration, self._stop_requested)
         except ShutdownError:
             return
         except TadreamerError as exc:
@@ -212,9 +236,12 @@ class MissionNode:
             self.rospy.logerr(traceback.format_exc())
             self._report("failed", error=f"{type(exc).__name__}: {exc}")
             return
+        cancelled = result.decision.reason == CANCELLED
+        if cancelled:  # nothing more to follow: an empty Path (and no modes) tells the controller
+            self._publish_empty_path()
         self._report(
-            "done", decision=result.decision.action, reason=result.decision.reason,
-            iterations=len(result.iterations),
+            "cancelled" if cancelled else "done", decision=result.decision.action,
+            reason=result.decision.reason, iterations=len(result.iterations),
         )  # fmt: skip
 
     def _on_iteration(self, it: Any) -> None:
@@ -247,6 +274,14 @@ class MissionNode:
         self._pub_modes.publish(self._msg["String"](data=modes_json(trajectory)))
         self._pub_path.publish(path)
         self._publish_markers(trajectory)
+
+    def _publish_empty_path(self) -> None:
+        path = self._msg["Path"]()
+        path.header.frame_id = self.world.config.map_frame
+        path.header.stamp = self.rospy.Time.now()
+        self._pub_modes.publish(self._msg["String"](data="[]"))
+        self._pub_path.publish(path)
+        self._publish_markers(None)
 
     def _publish_markers(self, trajectory: Trajectory | None) -> None:
         Marker, MarkerArray = self._msg["Marker"], self._msg["MarkerArray"]
