@@ -82,7 +82,9 @@ COMMANDS: dict[str, CommandEntry] = {
         "tadreamer.cli.run",
         "Run the whole pipeline: observation → imagine → reconstruct → calibrate → plan → report.",
     ),
-    "mission": CommandEntry("tadreamer.cli.mission", "Closed-loop mission (simulated): observe, replan."),
+    "mission": CommandEntry(
+        "tadreamer.cli.mission", "Closed-loop mission (simulated, or replayed over a bag): observe, replan."
+    ),
     "ros": CommandEntry("tadreamer.cli.ros", "ROS 1 node: the mission loop on live Odin1 topics."),
     "batch": CommandEntry(
         "tadreamer.cli.batch",
