@@ -16,7 +16,7 @@ from tadreamer.frames import M_START_CAM, make_transform
 from tadreamer.io.ros_messages.tf import StampedTransform, build_tf_message
 from tadreamer.io.rosbag_writer import MessageFactory
 from tadreamer.ros.live_world import LiveWorldConfig
-from tadreamer.types import Event, Mode, Trajectory
+from tadreamer.types import Event, Mode, Trajectory, Waypoint, Waypoints
 
 S = 1_000_000_000
 
@@ -199,6 +199,8 @@ def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_wait
     go_on = threading.Event()
     asked: list[str | None] = []
 
+    route = Waypoints("world", (Waypoint(0.0, [0, 0, 0]), Waypoint(1.0, [1, 0, 0])))
+
     def result(reason: str, iterations: int) -> Any:
         decision = types.SimpleNamespace(action="stop", reason=reason)
         return types.SimpleNamespace(decision=decision, iterations=[None] * iterations)
@@ -206,7 +208,7 @@ def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_wait
     def mission(world: Any, instruction: str, on_iteration: Any, stop: Any) -> Any:
         """Decision points as the loop has them: each iteration ends by asking ``stop()``."""
         for k in range(50):
-            record = {"index": k, "route": None, "warnings": (), "plan_error": None, "stopped_by": "horizon",
+            record = {"index": k, "route": route, "warnings": (), "plan_error": None, "stopped_by": "horizon",
                       "until": 1.0, "seconds": {}, "command": None}  # fmt: skip
             on_iteration(types.SimpleNamespace(**record))
             asked.append(stop())
@@ -225,6 +227,7 @@ def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_wait
     fake_ros.feed("/tadreamer/instruction", Msg(data="go"))
     assert at_decision.wait(10.0)
     fake_ros.feed("/tadreamer/cancel", Msg())  # while iteration 1 executes
+    assert [m.ns for m in fake_ros.published["/tadreamer/markers"][-1].markers[1:]] == ["waypoints"] * 2
     cancelling = json.loads(status[-1].data)
     assert cancelling["stage"] == "cancelling" and "next decision point" in cancelling["reason"]
     go_on.set()
@@ -236,6 +239,8 @@ def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_wait
     path = fake_ros.published["/tadreamer/path"][-1]  # nothing more to follow
     assert path.poses == [] and path.header.frame_id == "map"
     assert json.loads(fake_ros.published["/tadreamer/modes"][-1].data) == []
+    markers = fake_ros.published["/tadreamer/markers"][-1].markers
+    assert [m.action for m in markers] == [MarkerMsg.DELETEALL]  # cleared
     # the node waits for the next instruction; that mission is not cancelled by the old cancel
     asked.clear()
     at_decision.clear()

@@ -281,6 +281,7 @@ class MissionNode:
         path.header.stamp = self.rospy.Time.now()
         self._pub_modes.publish(self._msg["String"](data="[]"))
         self._pub_path.publish(path)
+        self._route = None  # the markers go too
         self._publish_markers(None)
 
     def _publish_markers(self, trajectory: Trajectory | None) -> None:
