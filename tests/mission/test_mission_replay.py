@@ -1,8 +1,9 @@
 """The replay world over examples/make_sample_bag.py output, and `tadreamer mission --bag` end to end.
 
-The sample bag is simulated with a known truth (the robot drives an arc at 0.3 m/s while turning at
-0.2 rad/s; make_sample_bag returns the mounting and start pose), so the frames and the recorded
-motion the replay hands the loop can be checked exactly.
+The sample bag is simulated with a known truth (the robot drives an arc, here at 0.9 m/s, while
+turning at 0.2 rad/s; make_sample_bag returns the mounting and start pose), so the frames and the
+recorded motion the replay hands the loop can be checked exactly. At 0.9 m/s the recorded robot
+leaves the loop's commands within a second, as a recording that knows nothing of our plans does.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ def sample(tmp_path_factory):
     from tadreamer.sim import CameraConfig
 
     make = _sample_module()
+    make.SPEED = 0.9  # faster than the example's 0.3 m/s (this module's copy only)
     path = tmp_path_factory.mktemp("bag") / "odin1.bag"
     truth = make.make_sample_bag(path, frames=30, camera=CameraConfig(96, 72, 80.0))
     return make, truth
@@ -81,7 +83,8 @@ def test_the_replay_gives_the_recorded_clouds_and_motion_not_the_command(sample)
         assert done.t[0] > 0.0 and done.t[-1] == pytest.approx(0.3) and np.all(np.diff(done.t) > 0)
         for t, p in zip(done.t, done.position, strict=True):
             np.testing.assert_allclose(p, _true_body(make, truth, t - 0.03), atol=ARC)
-        assert np.linalg.norm(done.position[-1] - done.position[0]) < 0.1  # 0.3 m/s, not the command's 1 m/s
+        length = np.linalg.norm(np.diff(done.position, axis=0), axis=1).sum()
+        assert length == pytest.approx(0.9 * (done.t[-1] - done.t[0]), rel=0.02)  # not the command's 1 m/s
         assert set(done.modes) == {Mode.GROUND}  # the command's mode at each time (no mode is recorded)
         # the next observation: the three clouds recorded since, merged in the newest one's frame
         seen = world.observe()
@@ -145,16 +148,21 @@ def test_mission_bag_replans_over_the_recording_and_says_what_can_be_checked(sam
     # it replanned at the later clouds: an iteration per second of recording, each after new returns
     assert summary["iterations"] >= 3 and replay["replans"] >= 2
     assert [p["t"] for p in replay["plans"]][:2] == [0.0, 1.0]
+    executed = json.loads((out / "mission" / "executed.json").read_text())
+    recorded = {round(s["t"], 6): s["position"] for s in executed["samples"]}
     for it in range(1, summary["iterations"]):
         record = json.loads((out / "mission" / f"iter-{it}" / "map.json").read_text())
         assert record["new_voxels"] > 0
+        # the robot left the command: the loop planned from where it was recorded, not from the command
+        start = json.loads((out / "mission" / f"iter-{it}" / "iteration.json").read_text())
+        assert start["brake_s"] == 0.0
+        np.testing.assert_allclose(start["position"], recorded[round(start["t"], 6)], atol=1e-9)
     for plan in replay["plans"]:
         gap = np.linalg.norm(np.subtract(plan["end"], plan["goal"]))
         assert plan["end_to_goal_m"] == pytest.approx(gap)
     assert replay["last_plan_end_to_goal_m"] == replay["plans"][-1]["end_to_goal_m"]
     assert replay["plans"][0]["goal_bound_m"] > 0  # the cold calibration states its bound
     # executed.json is the recorded motion (the arc), not the plans
-    executed = json.loads((out / "mission" / "executed.json").read_text())
     for s in executed["samples"][:: max(1, len(executed["samples"]) // 10)]:
         np.testing.assert_allclose(s["position"], _true_body(make, truth, s["t"] - 0.03), atol=ARC)
     assert not (out / "mission" / "truth.json").exists()
