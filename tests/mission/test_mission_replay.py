@@ -18,7 +18,7 @@ import pytest
 from typer.testing import CliRunner
 
 from tadreamer.cli import app
-from tadreamer.errors import InputFileError
+from tadreamer.errors import InputFileError, ValidationError
 from tadreamer.frames import M_START_CAM, make_transform
 from tadreamer.io.bag_replay import BagRecording
 from tadreamer.io.extract import ExtractOptions
@@ -69,6 +69,8 @@ def _straight(length_s: float = 5.0) -> Trajectory:
 def test_the_replay_gives_the_recorded_clouds_and_motion_not_the_command(sample):
     make, truth = sample
     with BagRecording(truth.path) as recording:
+        with pytest.raises(ValidationError, match="after its first observation"):
+            ReplayWorld(recording).execute(_straight(), 1.0)
         world = ReplayWorld(recording)
         first = world.observe()
         # the first cloud (30 ms before the first image) at clock 0, its sensor pose from the

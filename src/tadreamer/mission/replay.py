@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from tadreamer.errors import InputFileError
+from tadreamer.errors import InputFileError, ValidationError
 from tadreamer.frames import FloatArray, Frame, invert_transform, transform_points, yaw_from_rotation
 from tadreamer.io.bag_replay import ODOM_GAP_S, BagRecording, RecordedCloud, RecordedImage
 from tadreamer.mission.loop import MissionResult
@@ -88,7 +88,7 @@ class ReplayWorld:
 
     def execute(self, trajectory: Trajectory, until: float) -> Execution:
         if self.clock_ns is None:
-            raise InputFileError(self.recording.path, "execute before the first observation")
+            raise ValidationError("the replay executes only after its first observation")
         t = np.asarray(trajectory.t, dtype=np.float64)
         span = float(min(max(until, 0.0), t[-1] - t[0])) if len(t) else 0.0
         start = self.clock_ns
