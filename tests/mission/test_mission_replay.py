@@ -142,6 +142,7 @@ def test_mission_bag_replans_over_the_recording_and_says_what_can_be_checked(sam
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "no ground-truth verdict" in result.output and "the recording ends at 2.93 s" in result.output
+    assert "a SIMULATED bag" in result.output  # the sample bag says so on /tadreamer/provenance
     summary = json.loads((out / "mission" / "summary.json").read_text())
     assert summary["reason"] == "the recording ends at 2.93 s" and summary["imagination_source"] == "sim"
     replay = summary["replay"]

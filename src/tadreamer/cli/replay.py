@@ -238,7 +238,8 @@ def replay_mission(
         )  # fmt: skip
     # 3. what can be checked (no verdict: a recording has no ground truth)
     console.print(
-        f"replay of {flags.bag} ({checks['replayed_s']:.1f} s, {checks['clouds_used']} clouds; imagined with "
+        f"replay of {flags.bag} ({'a SIMULATED bag, ' if checks['source'] == 'sim' else ''}"
+        f"{checks['replayed_s']:.1f} s, {checks['clouds_used']} clouds; imagined with "
         f"{imagination.label}, source {result.imagination.source}): {result.decision.action} — "
         f"{result.decision.reason}; {len(result.iterations)} iterations, {checks['replans']} plans",
         highlight=False,
