@@ -23,12 +23,15 @@ from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from tadreamer.calibration import Calibration, CalibrationOptions, calibrate, prepare_measured
+from tadreamer.calibration.correspondences import MeasuredCloud, PairSet
 from tadreamer.calibration.estimators import IsotropicSimilarityEstimator
 from tadreamer.calibration.icp import run_icp
 from tadreamer.calibration.settings import IcpSettings
 from tadreamer.calibration.stage2 import pose_prior
-from tadreamer.calibration_record import CalibrationWarning, WarningCode
+from tadreamer.calibration.uncertainty import estimate_uncertainty, warned_axes
+from tadreamer.calibration_record import CalibrationWarning, MapUncertainty, WarningCode
 from tadreamer.frames import FloatArray
+from tadreamer.scaled_transform import ScaledTransform
 
 __all__ = ["Recalibration", "recalibrate"]
 
@@ -130,6 +133,7 @@ def _warm(
         pairs = icp.pairs
         rmse = pairs.rmse if len(pairs.weights) else math.nan
         overlap = pairs.overlap(inlier) if len(pairs.weights) else 0.0
+        uncertainty = _warm_uncertainty(pairs, t, prepared, previous, options)
     warnings: list[CalibrationWarning] = []
     if overlap < options.warnings.min_overlap:
         warnings.append(
@@ -166,10 +170,28 @@ def _warm(
         inlier_distance=inlier,
         options=options.to_dict(),
         seed=options.seed,
+        uncertainty=uncertainty,
     )
     if cal.must_not_use:
         return None, "; ".join(str(w) for w in cal.warnings)
     return cal, ""
+
+
+def _warm_uncertainty(
+    pairs: PairSet,
+    transform: ScaledTransform,
+    prepared: MeasuredCloud,
+    previous: Calibration,
+    options: CalibrationOptions,
+) -> MapUncertainty | None:
+    """The bound a warm result states on each point, as a cold one does (the block jackknife over
+    its final pairs, :func:`~tadreamer.calibration.uncertainty.estimate_uncertainty`), on the grown
+    map: more support along the route shrinks it. The axes the previous result could not observe
+    stay weak (a warm start keeps their ratios). None with too few pairs to say."""
+    if len(pairs.weights) < 3:
+        return None
+    weak = warned_axes(previous.warnings)
+    return estimate_uncertainty(pairs, transform, prepared.points, prepared.extent, options, weak)
 
 
 def _positive(scale: object) -> bool:
