@@ -39,7 +39,9 @@ def mission_command(
 
     Writes OUT/observation/ (the first frame as the loop saw it) and OUT/mission/: iter-K/ per
     iteration (map update, calibration, remaining route, trajectory), executed.json, truth.json (the
-    true path), summary.json and map.ply. Exit 0 when the mission succeeded, 1 otherwise."""
+    true path), summary.json and map.ply; and OUT/report.html (the map growing, each replan over
+    the executed path, the waypoint bounds, re-imaginations, the ground-truth verdict). Exit 0 when
+    the mission succeeded, 1 otherwise."""
     from tadreamer.errors import ConfigError
     from tadreamer.experiments.mission_bench import simulated_mission
     from tadreamer.io.atomic import staged_directory
@@ -73,7 +75,14 @@ def mission_command(
             steps.advance(1)
 
         result, checks, goal_error = simulated_mission(spec.scenario, spec.seed, settings, tmp, show)
-    # 3. the verdict
+    # 3. the report, then the verdict
+    from tadreamer.errors import TadreamerError
+    from tadreamer.report.html import write_report
+
+    try:
+        report: str = str(write_report(target))
+    except TadreamerError as exc:  # the mission's files are written; say why the report is not
+        report = f"not written ({exc})"
     ok = all(checks.values())
     console.print(
         f"{spec.scenario} seed {spec.seed} ({settings.loop} loop, simulated): {result.decision.action} — "
@@ -84,7 +93,7 @@ def mission_command(
         + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in checks.items())
         + f", goal error {goal_error:.2f} m → {'success' if ok else 'FAILED'}"
     )
-    console.print(f"wrote {target}")
+    console.print(f"wrote {target}; report: {report}")
     if not ok:
         raise typer.Exit(1)
 

@@ -156,7 +156,13 @@ def simulated_mission(
     checks, goal_error = judge(world, tolerance)
     if run is not None:
         truth = world.truth()
-        verdict = {**checks, "success": all(checks.values()), "goal_error_m": goal_error}
+        verdict = {
+            **checks,
+            "success": all(checks.values()),
+            "goal_error_m": goal_error,
+            "true_goal": [float(v) for v in sc.route.positions[-1]],  # for the report (★)
+            "expected_modes": [m.value for m in sc.expected_modes],
+        }
         write_result(
             run, result, {"source": "sim", "scenario": scenario, "seed": int(seed), "judge": verdict}
         )

@@ -59,8 +59,13 @@ def write_report(run_root: str | Path, path: str | Path | None = None) -> Path:
 
 
 def render_report(run_root: str | Path) -> str:
-    """The report's HTML text for the run in ``run_root`` (reads ``run.json`` and the stage folders)."""
+    """The report's HTML text for the run in ``run_root`` (reads ``run.json`` and the stage folders;
+    a mission folder without run.json gets :func:`~tadreamer.report.mission.render_mission_report`)."""
     root = Path(run_root)
+    from tadreamer.report.mission import has_mission, mission_section, render_mission_report
+
+    if not (root / "run.json").exists() and has_mission(root):  # a mission folder (`tadreamer mission`)
+        return render_mission_report(root)
     manifest = read_json(root / "run.json")
     if not isinstance(manifest, dict):
         raise InputFileError(root / "run.json", "expected the run manifest (a JSON object)")
@@ -74,6 +79,7 @@ def render_report(run_root: str | Path) -> str:
         r.feedback(),
         r.calibration(),
         r.trajectory(),
+        mission_section(root),
         r.view_3d(),
         r.metrics(),
         "</main>",
