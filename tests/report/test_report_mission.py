@@ -23,7 +23,9 @@ def mission_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two iterations of a simulated mission on red-box-1 (seed 0) through the CLI."""
     root = tmp_path_factory.mktemp("mission-report")
     cfg = root / "run.toml"
-    cfg.write_text('[run]\nout = "run"\n[mission]\nmax_iterations = 2\n[mission.sim]\nscenario = "red-box-1"\n')
+    cfg.write_text(
+        '[run]\nout = "run"\n[mission]\nmax_iterations = 2\n[mission.sim]\nscenario = "red-box-1"\n'
+    )
     result = CliRunner().invoke(app, ["mission", "--config", str(cfg), "-q"])
     assert result.exit_code in (0, 1) and "Traceback" not in result.output, result.output
     assert "report: " in result.output and "report.html" in result.output
@@ -33,7 +35,7 @@ def mission_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 class _Page(HTMLParser):
     """The tags, headings and table rows of a page (and whether every element closed)."""
 
-    VOID = {"meta", "img", "input", "br", "hr", "link"}
+    VOID = frozenset({"meta", "img", "input", "br", "hr", "link"})
 
     def __init__(self) -> None:
         super().__init__()
@@ -119,7 +121,8 @@ def test_the_mission_report_is_one_self_contained_well_formed_page(mission_run):
 def test_the_ground_truth_verdict_is_shown_and_the_status_follows_it(mission_run, tmp_path):
     summary = json.loads((mission_run / "mission" / "summary.json").read_text())
     judge = summary["judge"]
-    assert {"reached", "collision_free", "modes_ok", "goal_error_m", "true_goal", "expected_modes"} <= set(judge)
+    keys = {"reached", "collision_free", "modes_ok", "goal_error_m", "true_goal", "expected_modes"}
+    assert keys <= set(judge)
     page = _parse(render_report(mission_run))
     truth = _table_after(page, "ground truth")
     rows = {r[0]: r[1] for r in truth[1:]}

@@ -25,6 +25,12 @@ _HELP = "\n\n".join(
         "first round is rejected and corrected).",
         "Running it again on the same OUT resumes that run: every stage whose inputs are unchanged is "
         "skipped.",
+        "--loop closed runs the closed loop instead (`tadreamer mission` in the scenario's simulated "
+        "world from the seed: execute, observe, re-calibrate, replan as the map grows) into "
+        "runs/demo-SCENARIO-closed: OUT/mission/ and a report with the mission section and the "
+        "ground-truth verdict; it runs again from the start each time. The default stays the paper's "
+        "one-shot pipeline (--loop open) until the closed loop reaches every scenario's goal "
+        "(docs/benchmarks.md).",
     ]
 )
 
@@ -49,6 +55,15 @@ def demo_command(
     rerun: Annotated[
         bool, typer.Option("--rerun", help="Also write OUT/run.rrd for the Rerun viewer (extra \\[viz]).")
     ] = False,
+    loop: Annotated[
+        str,
+        typer.Option(
+            "--loop",
+            metavar="closed|open",
+            help="'open': the paper's one-shot pipeline (`tadreamer run`); 'closed': the closed-loop "
+            "mission (`tadreamer mission`).",
+        ),
+    ] = "open",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
     show_config: Annotated[
         bool, typer.Option("--show-config", help="Print the effective config on stderr (it is in run.json).")
@@ -59,6 +74,21 @@ def demo_command(
     from tadreamer.sim.scenarios import get_scenario
 
     name = get_scenario(scenario).name  # unknown names list the valid ones
+    if loop not in ("closed", "open"):
+        from tadreamer.errors import ConfigError
+
+        raise ConfigError(f"--loop must be closed or open, got {loop!r}")
+    if loop == "closed":
+        from tadreamer.cli.demo_closed import closed_demo
+
+        if rerun:
+            from tadreamer.errors import ConfigError
+
+            raise ConfigError("--rerun writes the one-shot pipeline's Rerun file: use it with --loop open")
+
+        target = out if out is not None else Path("runs") / f"demo-{name}-closed"
+        closed_demo(name, target, seed=seed, quiet=quiet, show_config=show_config)
+        return
     target = out if out is not None else Path("runs") / f"demo-{name}"
     resume = (target / "run.json").is_file()
     if resume and not quiet:
