@@ -65,8 +65,10 @@ def growth_figure(
     return fig
 
 
-def _segments(p: FloatArray, a: int, b: int) -> NDArray[np.float64]:
-    return np.stack([np.column_stack([p[:-1, a], p[:-1, b]]), np.column_stack([p[1:, a], p[1:, b]])], axis=1)
+def _segments(p: FloatArray, a: int, b: int) -> list[FloatArray]:
+    """Consecutive samples as (2, 2) segments in the (a, b) plane."""
+    pairs = np.stack([np.column_stack([p[:-1, a], p[:-1, b]]), np.column_stack([p[1:, a], p[1:, b]])], axis=1)
+    return list(pairs)
 
 
 def mission_views_figure(
