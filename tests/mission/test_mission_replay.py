@@ -169,6 +169,8 @@ def test_mission_bag_replans_over_the_recording_and_says_what_can_be_checked(sam
     for s in executed["samples"][:: max(1, len(executed["samples"]) // 10)]:
         np.testing.assert_allclose(s["position"], _true_body(make, truth, s["t"] - 0.03), atol=ARC)
     assert not (out / "mission" / "truth.json").exists()
+    page = (out / "report.html").read_text()  # the report's mission section, with no verdict
+    assert "report: " + str(out / "report.html") in result.output.replace("\n", "") and "<h2" in page
     assert json.loads((out / "observation" / "frames.json").read_text())["width"] == 96
     again = CliRunner().invoke(app, args)
     assert again.exit_code != 0 and "--force" in again.output  # nothing is replaced without --force

@@ -66,7 +66,9 @@ def mission_command(
 
     Writes OUT/observation/ (the first frame as the loop saw it) and OUT/mission/: iter-K/ per
     iteration (map update, calibration, remaining route, trajectory), executed.json, truth.json (the
-    true path), summary.json and map.ply. Exit 0 when the mission succeeded, 1 otherwise.
+    true path), summary.json and map.ply; and OUT/report.html (the map growing, each replan over
+    the executed path, the waypoint bounds, re-imaginations, the ground-truth verdict). Exit 0 when
+    the mission succeeded, 1 otherwise.
 
     With --bag FILE the world is the recording instead: the loop replans at each new cloud over the
     robot's recorded motion (the imagination: \\[mission.sim]'s sim backends). The same files, no
@@ -115,7 +117,14 @@ def mission_command(
             steps.advance(1)
 
         result, checks, goal_error = simulated_mission(spec.scenario, spec.seed, settings, tmp, show)
-    # 3. the verdict
+    # 3. the report, then the verdict
+    from tadreamer.errors import TadreamerError
+    from tadreamer.report.html import write_report
+
+    try:
+        report: str = str(write_report(target))
+    except TadreamerError as exc:  # the mission's files are written; say why the report is not
+        report = f"not written ({exc})"
     ok = all(checks.values())
     console.print(
         f"{spec.scenario} seed {spec.seed} ({settings.loop} loop, simulated): {result.decision.action} — "
@@ -126,7 +135,7 @@ def mission_command(
         + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in checks.items())
         + f", goal error {goal_error:.2f} m → {'success' if ok else 'FAILED'}"
     )
-    console.print(f"wrote {target}")
+    console.print(f"wrote {target}; report: {report}")
     if not ok:
         raise typer.Exit(1)
 

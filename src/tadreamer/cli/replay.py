@@ -236,7 +236,14 @@ def replay_mission(
             {"source": recording.source, "instruction": instruction, "imagination": imagination.label,
              "replay": checks},
         )  # fmt: skip
-    # 3. what can be checked (no verdict: a recording has no ground truth)
+    # 3. the report, then what can be checked (no verdict: a recording has no ground truth)
+    from tadreamer.errors import TadreamerError
+    from tadreamer.report.html import write_report
+
+    try:
+        report: str = str(write_report(target))
+    except TadreamerError as exc:  # the replay's files are written; say why the report is not
+        report = f"not written ({exc})"
     console.print(
         f"replay of {flags.bag} ({'a SIMULATED bag, ' if checks['source'] == 'sim' else ''}"
         f"{checks['replayed_s']:.1f} s, {checks['clouds_used']} clouds; imagined with "
@@ -255,4 +262,4 @@ def replay_mission(
         highlight=False,
         markup=False,
     )
-    console.print(f"wrote {target}", highlight=False, markup=False)
+    console.print(f"wrote {target}; report: {report}", highlight=False, markup=False)
