@@ -78,6 +78,13 @@ class DashScopeOptions:
     prompt_extend: bool = setting(False, "let DashScope rewrite the prompt")
     watermark: bool = setting(False, "DashScope's watermark on the video")
     timeout_s: float = setting(60.0, "seconds per HTTP request", minimum=0.0, strict=True)
+    poll_interval_s: float = setting(5.0, "seconds before the first poll of a task", minimum=0.0, strict=True)
+    poll_max_interval_s: float = setting(30.0, "longest wait between polls (s)", minimum=0.0, strict=True)
+    poll_deadline_s: float = setting(1800.0, "seconds of polling before a rerun must resume", minimum=0.0,
+                                     strict=True)  # fmt: skip
+    retry_attempts: int = setting(5, "tries of a request that failed with 429, 5xx or a dropped connection",
+                                  minimum=1)  # fmt: skip
+    retry_base_delay_s: float = setting(1.0, "first backoff (s), doubled per retry", minimum=0.0)
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,7 @@ from tadreamer.imagine.records import (
     Spend,
 )
 from tadreamer.imagine.requests import request_modes, request_selection
-from tadreamer.imagine.resume import kept_candidate
+from tadreamer.imagine.resume import clear_temporaries, kept_candidate
 from tadreamer.imagine.schemas import (
     Correction,
     Modes,
@@ -148,6 +148,8 @@ async def run_imagine(
         resume=resume,
     )
     run.out.mkdir(parents=True, exist_ok=True)
+    if resume:
+        clear_temporaries(run.out)
     status, error = "failed", None
     try:
         # 1. Navigation prompt from the observation and the instruction.

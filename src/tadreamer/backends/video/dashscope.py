@@ -8,8 +8,15 @@ The protocol, as DashScope's public documentation gives it (pages cited in docs/
    ``input.img_url``. ``parameters``: ``resolution`` (720P|1080P; the legacy models also 480P),
    ``duration`` (whole seconds), ``seed`` (0…2³¹−1), ``prompt_extend``, ``watermark``. The reply
    carries ``output.task_id``, valid for 24 h.
-2. The task id is written to the caller's ``state`` file BEFORE polling: a crashed run resumes
-   polling the same task instead of paying for a second one.
+2. Before the submit, an intent (time window, model, request fingerprint) is written to the
+   caller's ``state`` file, and the task id replaces it as soon as the reply arrives, BEFORE
+   polling: a crashed run resumes polling the same task instead of paying for a second one. A
+   submit whose reply was lost (a dropped connection, a killed process) is looked up in
+   DashScope's task list by its window and model (:mod:`tadreamer.backends.video.dashscope_tasks`):
+   the task found is adopted, a request that made no task is submitted again, and an ambiguous
+   or unreadable list stops the run naming the task(s) that may exist. Submits of one client are
+   serialised (intent, request, task id) and the intents left by a crash are resolved before any
+   new submit, so at most one submit of a run is ever unresolved.
 3. ``GET {base}/tasks/{task_id}`` with backoff until ``task_status`` is SUCCEEDED, FAILED, CANCELED
    or UNKNOWN (PENDING and RUNNING go on). ``output.video_url`` expires after 24 h: it is
    downloaded at once, without the DashScope key (it is a signed storage URL).
@@ -47,6 +54,7 @@ import httpx
 
 from tadreamer.backends.errors import BackendError, scrub
 from tadreamer.backends.http import Clock, RetryPolicy, Sleep, request_with_retry, service_error
+from tadreamer.backends.video.dashscope_tasks import Intent, find_task, prompt_digest
 from tadreamer.backends.video.image_limits import check_first_frame
 from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.imagine.protocols import Usage, VideoRequest, VideoResult
@@ -79,7 +87,11 @@ _MIME = {
     ".bmp": "image/bmp",
     ".webp": "image/webp",
 }
-_STATE_VERSION = 1
+_STATE_VERSION = 2
+#: A state file's status while its submit is unresolved (an intent, no task id yet).
+SUBMITTING = "submitting"
+#: A resolved intent whose request made no task (the next run submits it).
+NOT_CREATED = "not-created"
 #: Reuse an uploaded first frame for this long (temporary files live 48 h).
 UPLOAD_REUSE_S = 24 * 3600.0
 
@@ -157,7 +169,9 @@ class DashScopeWan:
     """A :class:`tadreamer.imagine.protocols.VideoGenerator` on DashScope's Wan image-to-video.
 
     ``transport`` replaces httpx's network transport (tests use ``httpx.MockTransport``); ``sleep``,
-    ``rand`` and ``clock`` make the waits testable without waiting.
+    ``rand``, ``clock`` and ``wall`` (the time an intent records) make the waits testable without
+    waiting. ``poll`` / ``retry`` are whole policies; without them they are built from ``poll_*``
+    and ``retry_*`` (the TOML options of ``[imagine.video.options]``).
     """
 
     name = "dashscope"
@@ -176,10 +190,16 @@ class DashScopeWan:
         retry: RetryPolicy | None = None,
         poll: PollPolicy | None = None,
         timeout_s: float = 60.0,
+        poll_interval_s: float = 5.0,
+        poll_max_interval_s: float = 30.0,
+        poll_deadline_s: float = 1800.0,
+        retry_attempts: int = 5,
+        retry_base_delay_s: float = 1.0,
         transport: httpx.AsyncBaseTransport | None = None,
         sleep: Sleep = asyncio.sleep,
         rand: Callable[[], float] = random.random,
         clock: Clock = time.monotonic,
+        wall: Clock = time.time,
         env: Mapping[str, str] | None = None,
     ) -> None:
         if protocol not in ("auto", "media", "legacy"):
@@ -200,16 +220,20 @@ class DashScopeWan:
         self.prompt_extend = prompt_extend
         self.watermark = watermark
         self.max_prompt_chars = max_prompt_chars
-        self.retry = retry or RetryPolicy()
-        self.poll = poll or PollPolicy()
+        self.retry = retry or RetryPolicy(max_attempts=retry_attempts, base_delay_s=retry_base_delay_s)
+        self.poll = poll or PollPolicy(
+            first_s=poll_interval_s, max_interval_s=poll_max_interval_s, deadline_s=poll_deadline_s
+        )
         self.timeout_s = timeout_s
         self._key = key
         self._uploads: dict[tuple[str, str], tuple[float, str]] = {}  # (model, sha256) → (when, oss URL)
-        self._upload_lock: tuple[weakref.ref[asyncio.AbstractEventLoop], asyncio.Lock] | None = None
+        self._locks: dict[str, tuple[weakref.ref[asyncio.AbstractEventLoop], asyncio.Lock]] = {}
+        self._owned: set[str] = set()  # task ids this client submitted or adopted
         self._transport = transport
         self._sleep = sleep
         self._rand = rand
         self._clock = clock
+        self._wall = wall
 
     def __repr__(self) -> str:
         return f"DashScopeWan(model={self.model!r}, base_url={self.base_url!r}, key from ${self.api_key_env})"
@@ -238,12 +262,15 @@ class DashScopeWan:
             if record is not None and record.get("status") == "SUCCEEDED" and _decodes(out):
                 seconds = float(record.get("video_seconds", 0.0))
                 return self._result(request, out, str(record["task_id"]), None, seconds, calls)
+            if record is None:
+                async with self._lock("submit"):  # one submit at a time: at most one is ever unresolved
+                    await self._settle(client, state, calls)
+                    record = self._resumable(state, fingerprint)
+                    if record is None:
+                        task_id = await self._submit(client, request, state, fingerprint, calls)
             if record is not None:
                 task_id = str(record["task_id"])
                 log.info("%s: resuming task %s from %s", SERVICE, task_id, state)
-            else:
-                task_id = await self._submit(client, request, calls)
-                self._save(state, fingerprint, task_id, "submitted")
             return await self._finish(client, request, out, state, fingerprint, task_id, calls)
 
     def _check(self, request: VideoRequest) -> None:
@@ -276,29 +303,102 @@ class DashScopeWan:
 
     # ----------------------------------------------------------------------- the steps
 
-    async def _submit(self, client: httpx.AsyncClient, request: VideoRequest, calls: _Counter) -> str:
+    async def _submit(
+        self, client: httpx.AsyncClient, request: VideoRequest, state: Path, fingerprint: str, calls: _Counter
+    ) -> str:
+        """Submit once, the intent recorded first; a lost reply is looked up in the task list (the
+        task found is adopted; a request that made none is sent again, within the retry policy)."""
         image_url = await self._image_url(client, Path(request.first_frame), calls)
         headers = {**self._auth(), "X-DashScope-Async": "enable"}
         if image_url.startswith("oss://"):
             headers["X-DashScope-OssResourceResolve"] = "enable"
         flags = {"prompt_extend": self.prompt_extend, "watermark": self.watermark}
         body = request_body(self.model, self.protocol, image_url, request, **flags)
-        response = await self._send(
-            client,
-            "POST",
-            self.base_url + SUBMIT_PATH,
-            calls,
-            json=body,
-            headers=headers,
-            resend_after_send_errors=False,  # a submit that reached the server may already be paid for
-        )
-        if response.status_code != 200:
-            raise service_error(SERVICE, f"submitting {self.model}", response, self._key)
-        task_id = _get(response, "output", "task_id")
-        if not task_id:
-            raise BackendError(f"{SERVICE}: the submit reply has no output.task_id: {response.text[:200]}")
+        previous = _read_record(state)
+        superseded = _owned_ids(previous) if previous else []
+        attempt = 0
+        while True:
+            attempt += 1
+            intent = Intent(self.model, fingerprint, prompt_digest(request.prompt), self._wall())
+            self._save_intent(state, intent, superseded)
+            try:
+                response = await self._send(
+                    client,
+                    "POST",
+                    self.base_url + SUBMIT_PATH,
+                    calls,
+                    json=body,
+                    headers=headers,
+                    resend_after_send_errors=False,  # a submit that reached the server may be paid for
+                )
+                lost = None
+            except BackendError as exc:
+                response, lost = None, exc
+            if response is not None and response.status_code != 200:
+                _restore(state, previous)  # DashScope answered: the request made no task
+                raise service_error(SERVICE, f"submitting {self.model}", response, self._key)
+            task_id = None if response is None else _get(response, "output", "task_id")
+            if task_id:
+                task_id = str(task_id)
+                break
+            why = str(lost) if lost else f"the submit reply has no output.task_id: {response.text[:200]}"  # type: ignore[union-attr]
+            intent = Intent(**{**intent.to_dict(), "until": self._wall()})
+            self._save_intent(state, intent, superseded)
+            log.warning("%s: %s; looking the task up in the task list", SERVICE, why)
+            found = await find_task(self._fetcher(client, calls), intent, self._longest_submit_s(),
+                                    self._claimed(state), state)  # fmt: skip
+            if found:
+                task_id = found
+                log.info("%s: task %s (the lost submit's) found in the task list", SERVICE, task_id)
+                break
+            if attempt >= self.retry.max_attempts:
+                self._save(state, fingerprint, "", NOT_CREATED, superseded=superseded)
+                raise BackendError(f"{SERVICE}: submitting {self.model}: {why} (no task was created)")
+            log.info("%s: the lost submit made no task; submitting again", SERVICE)
+        self._owned.add(task_id)
+        self._save(state, fingerprint, task_id, "submitted", superseded=superseded)
         log.info("%s: task %s submitted (%s, seed %d)", SERVICE, task_id, self.model, request.seed)
-        return str(task_id)
+        return task_id
+
+    async def _settle(self, client: httpx.AsyncClient, state: Path, calls: _Counter) -> None:
+        """Resolve every unresolved intent of the run ``state`` belongs to (a crash's lost
+        submits), oldest first, before anything new is submitted: each gets the task found in
+        the task list, or NOT_CREATED."""
+        pending = []
+        for path, record in _run_records(state):
+            mine = record.get("backend") == self.name and record.get("status") == SUBMITTING
+            if mine and record.get("intent") and not record.get("task_id"):
+                pending.append((float(record["intent"].get("sent_at", 0.0)), path, record))
+        for _, path, record in sorted(pending, key=lambda p: (p[0], str(p[1]))):
+            intent = Intent.from_dict(record["intent"])
+            found = await find_task(self._fetcher(client, calls), intent, self._longest_submit_s(),
+                                    self._claimed(state), path)  # fmt: skip
+            if found:
+                self._owned.add(found)
+                log.info("%s: %s: the lost submit's task %s found in the task list", SERVICE, path, found)
+            else:
+                log.info("%s: %s: the lost submit made no task; it is submitted again", SERVICE, path)
+            write_json_atomic(path, {**record, "task_id": found or "", "status": "submitted" if found
+                                     else NOT_CREATED, "updated": _now()})  # fmt: skip
+
+    def _claimed(self, state: Path) -> set[str]:
+        """Task ids the run already owns: those of its state files (superseded ones included) and
+        those this client submitted."""
+        owned = set(self._owned)
+        for _, record in _run_records(state):
+            owned.update(_owned_ids(record))
+        return owned
+
+    def _fetcher(self, client: httpx.AsyncClient, calls: _Counter) -> Any:
+        async def fetch(path: str, params: Mapping[str, Any] | None) -> httpx.Response:
+            return await self._send(client, "GET", self.base_url + path, calls, params=params,
+                                    headers=self._auth())  # fmt: skip
+
+        return fetch
+
+    def _longest_submit_s(self) -> float:
+        """How long one submit may last, retries included (a killed run's window ends there)."""
+        return self.retry.deadline_s + self.retry.max_delay_s + self.timeout_s
 
     async def _finish(
         self,
@@ -375,19 +475,21 @@ class DashScopeWan:
             return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
         # A round's candidates share one first frame: upload it once (the URL lives 48 h).
         memo = (self.model, hashlib.sha256(data).hexdigest())
-        async with self._lock():
+        async with self._lock("upload"):
             when, url = self._uploads.get(memo, (-math.inf, ""))
             if self._clock() - when > UPLOAD_REUSE_S:
                 url = await self._upload(client, image, data, mime, calls)
                 self._uploads[memo] = (self._clock(), url)
         return url
 
-    def _lock(self) -> asyncio.Lock:
-        """The upload lock of the running event loop (an asyncio.Lock belongs to one loop)."""
+    def _lock(self, name: str) -> asyncio.Lock:
+        """Lock ``name`` of the running event loop (an asyncio.Lock belongs to one loop)."""
         loop = asyncio.get_running_loop()
-        if self._upload_lock is None or self._upload_lock[0]() is not loop:
-            self._upload_lock = (weakref.ref(loop), asyncio.Lock())
-        return self._upload_lock[1]
+        held = self._locks.get(name)
+        if held is None or held[0]() is not loop:
+            held = (weakref.ref(loop), asyncio.Lock())
+            self._locks[name] = held
+        return held[1]
 
     async def _upload(
         self, client: httpx.AsyncClient, image: Path, data: bytes, mime: str, calls: _Counter
@@ -475,7 +577,9 @@ class DashScopeWan:
         record = read_json(state)
         if not isinstance(record, dict) or record.get("backend") != self.name:
             raise InputFileError(state, "is not a DashScope task state file")
-        if record.get("fingerprint") != fingerprint or not record.get("task_id"):
+        if not record.get("task_id"):
+            return None  # an unresolved or resolved-empty intent: _settle / _submit deal with it
+        if record.get("fingerprint") != fingerprint:
             log.info("%s: %s belongs to another request; submitting anew", SERVICE, state)
             return None
         return record
@@ -489,6 +593,7 @@ class DashScopeWan:
         *,
         seconds: float = 0.0,
         failure: str = "",
+        superseded: list[str] | None = None,
     ) -> None:
         record: dict[str, Any] = {
             "version": _STATE_VERSION,
@@ -497,12 +602,32 @@ class DashScopeWan:
             "fingerprint": fingerprint,
             "task_id": task_id,
             "status": status,
-            "updated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "updated": _now(),
         }
         if seconds:
             record["video_seconds"] = seconds
         if failure:
             record["failure"] = failure
+        old = _read_record(state) if superseded is None else None
+        superseded = superseded if superseded is not None else (old or {}).get("superseded", [])
+        if superseded:
+            record["superseded"] = superseded  # tasks of earlier requests here: still this run's
+        write_json_atomic(state, record)
+
+    def _save_intent(self, state: Path, intent: Intent, superseded: list[str]) -> None:
+        """The record of a submit about to be sent: no task id yet, what finds it if the reply is lost."""
+        record: dict[str, Any] = {
+            "version": _STATE_VERSION,
+            "backend": self.name,
+            "model": self.model,
+            "fingerprint": intent.fingerprint,
+            "task_id": "",
+            "status": SUBMITTING,
+            "intent": intent.to_dict(),
+            "updated": _now(),
+        }
+        if superseded:
+            record["superseded"] = superseded
         write_json_atomic(state, record)
 
     def _result(
@@ -574,3 +699,46 @@ def _decodes(path: Path) -> bool:
     except InputFileError:
         return False
     return True
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _read_record(state: Path) -> dict[str, Any] | None:
+    """The state file's JSON object, or None when there is none (or it is unreadable)."""
+    if not state.is_file():
+        return None
+    try:
+        record = read_json(state)
+    except InputFileError:
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def _restore(state: Path, previous: dict[str, Any] | None) -> None:
+    """Put back the state file as it was before an intent that made no task."""
+    if previous is None:
+        state.unlink(missing_ok=True)
+    else:
+        write_json_atomic(state, previous)
+
+
+def _owned_ids(record: Mapping[str, Any]) -> list[str]:
+    ids = [str(t) for t in record.get("superseded") or [] if t]
+    if record.get("task_id"):
+        ids.append(str(record["task_id"]))
+    return ids
+
+
+def _run_records(state: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """The state files of the run ``state`` belongs to (imagine's layout: ``OUT/round-K/*.task.json``;
+    elsewhere the files beside it), with their records."""
+    root = state.parent.parent if state.parent.name.startswith("round-") else state.parent
+    paths = {*root.glob("round-*/*.task.json"), *state.parent.glob("*.task.json"), state}
+    records = []
+    for path in sorted(paths):
+        record = _read_record(path)
+        if record is not None:
+            records.append((path, record))
+    return records
