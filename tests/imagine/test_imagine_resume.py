@@ -72,3 +72,18 @@ def test_resume_on_a_folder_that_does_not_exist_starts_afresh(tmp_path, first_fr
         resume=True,
     )
     assert len(video.requests) == 2 and result.selection is not None
+
+
+def test_resume_removes_the_temporaries_a_killed_write_left(tmp_path, first_frame, fakes):
+    config = ImagineConfig(candidates=2, seed=5)
+    out = tmp_path / "out"
+    imagine(first_frame, "go", fakes.VLM(), fakes.Video(), out, config=config)
+    # what atomic_path leaves when the process dies mid-write (its names: .STEM.XXXX.tmp.SUFFIX)
+    half = out / "round-1" / ".candidate-1.k2j4h8.tmp.mp4"
+    half.write_bytes(b"\x00\x00\x00\x18ftypmp42 cut")
+    stray = out / ".imagine.abc123.tmp.json"
+    stray.write_text("{")
+    mine = out / "round-1" / "notes.tmp.txt"  # not one of ours: kept
+    mine.write_text("keep")
+    imagine(first_frame, "go", fakes.VLM(), fakes.Video(), out, config=config, resume=True)
+    assert not half.exists() and not stray.exists() and mine.exists()
