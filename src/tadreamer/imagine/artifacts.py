@@ -34,6 +34,7 @@ __all__ = [
     "candidate_state",
     "candidate_video",
     "clear_outputs",
+    "clear_temporaries",
     "write_candidate",
     "write_modes",
     "write_prompt",
@@ -65,6 +66,24 @@ def candidate_state(out: Path, round_: int, candidate: int) -> Path:
     return round_dir(out, round_) / f"candidate-{candidate}.task.json"
 
 
+#: The names :func:`tadreamer.io.atomic.atomic_path` gives its temporary files.
+_TEMPORARY = re.compile(r"^\.[^/]+\.tmp(\.[A-Za-z0-9]+)?$")
+
+
+def clear_temporaries(out: Path) -> list[Path]:
+    """Remove the half-written temporary files a killed run left in ``out`` and its round folders;
+    returns them."""
+    removed = []
+    for folder in (out, *sorted(out.glob("round-*"))):
+        if not folder.is_dir():
+            continue
+        for path in sorted(folder.iterdir()):
+            if path.is_file() and _TEMPORARY.match(path.name):
+                path.unlink(missing_ok=True)
+                removed.append(path)
+    return removed
+
+
 def clear_outputs(out: Path) -> None:
     """Remove an earlier run's artifacts from ``out`` (for ``--force``), keeping task state files.
 
@@ -76,6 +95,7 @@ def clear_outputs(out: Path) -> None:
         (out / name).unlink(missing_ok=True)
     if not out.is_dir():
         return
+    clear_temporaries(out)
     for folder in out.iterdir():
         if not (folder.is_dir() and _ROUND_DIR.fullmatch(folder.name)):
             continue

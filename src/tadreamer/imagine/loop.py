@@ -51,7 +51,7 @@ from tadreamer.imagine.records import (
     Spend,
 )
 from tadreamer.imagine.requests import request_modes, request_selection
-from tadreamer.imagine.resume import clear_temporaries, kept_candidate
+from tadreamer.imagine.resume import kept_candidate
 from tadreamer.imagine.schemas import (
     Correction,
     Modes,
@@ -149,7 +149,7 @@ async def run_imagine(
     )
     run.out.mkdir(parents=True, exist_ok=True)
     if resume:
-        clear_temporaries(run.out)
+        artifacts.clear_temporaries(run.out)
     status, error = "failed", None
     try:
         # 1. Navigation prompt from the observation and the instruction.

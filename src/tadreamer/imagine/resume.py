@@ -6,14 +6,14 @@ video and verdict, when the record is for the same seed, prompt and video backen
 generated again through the backend, which resumes from its own state file
 (``candidate-J.task.json``): a submitted DashScope task is polled, never resubmitted, and a video
 whose download was cut short is downloaded again (:mod:`tadreamer.backends.video.dashscope`).
-A killed run may leave the temporary files of its atomic writes (:func:`tadreamer.io.atomic.atomic_path`:
-``.NAME.XXXX.tmp.SUFFIX``); :func:`clear_temporaries` removes them before the run goes on, so every
-file left in OUT is a whole one.
+A killed run may leave the temporary files of its atomic writes (``.NAME.XXXX.tmp.SUFFIX``, from
+:func:`tadreamer.io.atomic.atomic_path`); :func:`tadreamer.imagine.artifacts.clear_temporaries`
+removes them before the run goes on (and ``clear_outputs`` with them), so every file left in OUT is
+a whole one.
 """
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any
 
@@ -23,24 +23,7 @@ from tadreamer.imagine.records import CandidateRecord
 from tadreamer.io.atomic import read_json
 from tadreamer.io.video import probe_video
 
-__all__ = ["clear_temporaries", "kept_candidate"]
-
-#: The names :func:`tadreamer.io.atomic.atomic_path` gives its temporary files.
-_TEMPORARY = re.compile(r"^\.[^/]+\.tmp(\.[A-Za-z0-9]+)?$")
-
-
-def clear_temporaries(out: Path) -> list[Path]:
-    """Remove the half-written temporary files a killed run left in ``out`` and its round folders;
-    returns them."""
-    removed = []
-    for folder in (out, *sorted(out.glob("round-*"))):
-        if not folder.is_dir():
-            continue
-        for path in sorted(folder.iterdir()):
-            if path.is_file() and _TEMPORARY.match(path.name):
-                path.unlink(missing_ok=True)
-                removed.append(path)
-    return removed
+__all__ = ["kept_candidate"]
 
 
 def kept_candidate(
