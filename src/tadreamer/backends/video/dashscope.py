@@ -337,16 +337,19 @@ class DashScopeWan:
             if response is not None and response.status_code != 200:
                 _restore(state, previous)  # DashScope answered: the request made no task
                 raise service_error(SERVICE, f"submitting {self.model}", response, self._key)
-            task_id = None if response is None else _get(response, "output", "task_id")
-            if task_id:
-                task_id = str(task_id)
-                break
-            why = str(lost) if lost else f"the submit reply has no output.task_id: {response.text[:200]}"  # type: ignore[union-attr]
+            if response is not None:
+                task_id = _get(response, "output", "task_id")
+                if task_id:
+                    task_id = str(task_id)
+                    break
+                why = f"the submit reply has no output.task_id: {response.text[:200]}"
+            else:
+                why = str(lost)
             intent = Intent(**{**intent.to_dict(), "until": self._wall()})
             self._save_intent(state, intent, superseded)
             log.warning("%s: %s; looking the task up in the task list", SERVICE, why)
-            found = await find_task(self._fetcher(client, calls), intent, self._longest_submit_s(),
-                                    self._claimed(state), state)  # fmt: skip
+            fetch = self._fetcher(client, calls)
+            found = await find_task(fetch, intent, self._longest_submit_s(), self._claimed(state), state)
             if found:
                 task_id = found
                 log.info("%s: task %s (the lost submit's) found in the task list", SERVICE, task_id)
@@ -371,15 +374,15 @@ class DashScopeWan:
                 pending.append((float(record["intent"].get("sent_at", 0.0)), path, record))
         for _, path, record in sorted(pending, key=lambda p: (p[0], str(p[1]))):
             intent = Intent.from_dict(record["intent"])
-            found = await find_task(self._fetcher(client, calls), intent, self._longest_submit_s(),
-                                    self._claimed(state), path)  # fmt: skip
+            fetch = self._fetcher(client, calls)
+            found = await find_task(fetch, intent, self._longest_submit_s(), self._claimed(state), path)
             if found:
                 self._owned.add(found)
                 log.info("%s: %s: the lost submit's task %s found in the task list", SERVICE, path, found)
             else:
                 log.info("%s: %s: the lost submit made no task; it is submitted again", SERVICE, path)
-            write_json_atomic(path, {**record, "task_id": found or "", "status": "submitted" if found
-                                     else NOT_CREATED, "updated": _now()})  # fmt: skip
+            status = "submitted" if found else NOT_CREATED
+            write_json_atomic(path, {**record, "task_id": found or "", "status": status, "updated": _now()})
 
     def _claimed(self, state: Path) -> set[str]:
         """Task ids the run already owns: those of its state files (superseded ones included) and
@@ -391,8 +394,8 @@ class DashScopeWan:
 
     def _fetcher(self, client: httpx.AsyncClient, calls: _Counter) -> Any:
         async def fetch(path: str, params: Mapping[str, Any] | None) -> httpx.Response:
-            return await self._send(client, "GET", self.base_url + path, calls, params=params,
-                                    headers=self._auth())  # fmt: skip
+            url = self.base_url + path
+            return await self._send(client, "GET", url, calls, params=params, headers=self._auth())
 
         return fetch
 

@@ -138,17 +138,15 @@ def parse_page(body: Mapping[str, Any]) -> tuple[list[ListedTask], int]:
         created = _epoch(entry.get("gmt_create"))
         if created is None:
             created = _epoch(entry.get("start_time"))
-        model = entry.get("model_name")
-        tasks.append(
-            ListedTask(str(entry["task_id"]), None if model is None else str(model), created,
-                       str(entry.get("status", "")))
-        )  # fmt: skip
+        model = None if entry.get("model_name") is None else str(entry["model_name"])
+        tasks.append(ListedTask(str(entry["task_id"]), model, created, str(entry.get("status", ""))))
     pages = body.get("total_page")
     return tasks, int(pages) if isinstance(pages, int) and pages > 0 else 1
 
 
-def in_window(tasks: Iterable[ListedTask], model: str, window: tuple[float, float],
-              claimed: set[str]) -> list[ListedTask]:  # fmt: skip
+def in_window(
+    tasks: Iterable[ListedTask], model: str, window: tuple[float, float], claimed: set[str]
+) -> list[ListedTask]:
     """The tasks of ``model`` created inside ``window`` (or at an unknown time) that no one owns."""
     lo, hi = window
     return [
