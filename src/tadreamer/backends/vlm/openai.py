@@ -9,9 +9,9 @@ Reliability is the SDK's own: it retries connection errors, timeouts, 408, 409, 
 exponential backoff and jitter, honouring ``retry-after`` (``max_retries``, ``timeout_s``). This
 class adds no second loop; it maps the SDK's typed errors to :class:`BackendError` in one place
 (:func:`_backend_error`), so any other 4xx fails fast with the server's message. Resending a chat
-completion whose reply was lost is fine, unlike a video submit (:mod:`.video.dashscope`): the call
-creates nothing, costs a few tokens, and its answer is validated again, so a resumed run simply
-asks again.
+completion whose reply was lost is fine, unlike a video submit
+(:mod:`tadreamer.backends.video.dashscope`): the call creates nothing, costs a few tokens, and its
+answer is validated again, so a resumed run simply asks again.
 
 The key comes from the environment variable named by ``api_key_env`` (default ``OPENAI_API_KEY``),
 is handed to the SDK client and nowhere else: not to ``repr``, logs, the cache key or any record.
