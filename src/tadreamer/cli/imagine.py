@@ -178,7 +178,8 @@ def imagine_command(
         typer.Option(
             "--resume",
             help="Continue an interrupted run in OUT: finished candidates are kept, submitted tasks "
-            "polled (never resubmitted), cut-off downloads fetched again; an OUT that does not exist "
+            "polled (never resubmitted; a submit whose reply was lost is looked up in DashScope's task "
+            "list), cut-off downloads fetched again; an OUT that does not exist "
             "starts afresh.",
         ),
     ] = False,
