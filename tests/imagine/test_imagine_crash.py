@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import collections
+import concurrent.futures
 import contextlib
 import hashlib
 import http.server
@@ -49,6 +50,8 @@ MODEL = "wan2.6-i2v"
 FIX = "Keep one continuous shot."
 NAV = {"route": "Drive forward to the door.", "mode": "Ground only.", "stop": "Stop at the door."}
 KILLS = 20  # SIGKILLs at least, over the chains of resumed runs
+WORKERS = 2  # chains run side by side
+KILL_AT_SUBMIT = 0  # kill_at: at the first submit the server receives
 FAULT_P = 0.12  # chance an API request's arrival gets a fault (never two in a row)
 API_FAULTS = ("429", "500", "503", "reset")  # injected in turn
 DOWNLOAD_FAULT_P = 0.6
@@ -97,10 +100,10 @@ class Loopback(http.server.ThreadingHTTPServer):
         with self.lock:
             self.proc, self.kill_at, self.kill_after_reply, self.received = proc, kill_at, after_reply, 0
 
-    def dying(self) -> bool:
+    def dying(self, kill_now: bool) -> bool:
         """Whether the client was killed with the request now being handled in flight."""
         with self.lock:
-            return self.received == self.kill_at and not self.kill_after_reply
+            return kill_now and not self.kill_after_reply
 
     def kill(self) -> None:
         proc = self.proc
@@ -149,6 +152,7 @@ class Loopback(http.server.ThreadingHTTPServer):
 class Handler(http.server.BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
     server: Loopback
+    kill_now = False
 
     def log_message(self, format: str, *args: Any) -> None:
         return None
@@ -166,8 +170,12 @@ class Handler(http.server.BaseHTTPRequestHandler):
         srv = self.server
         with srv.lock:
             srv.received += 1
-            kill_now = srv.received == srv.kill_at
+            at_submit = srv.kill_at == KILL_AT_SUBMIT and self.path.endswith("/video-synthesis")
+            kill_now = srv.received == srv.kill_at or at_submit
+            if at_submit:
+                srv.kill_at = None
             after = srv.kill_after_reply
+        self.kill_now = kill_now
         if kill_now and not after:
             srv.kill()  # the client dies with this request in flight; the server still handles it
         with contextlib.suppress(BrokenPipeError, ConnectionResetError):
@@ -210,7 +218,7 @@ class Handler(http.server.BaseHTTPRequestHandler):
         if self.refused(fault if fault != "reset" else None, key):
             return
         task_id = srv.new_task(body, srv.workdir)
-        if fault == "reset" or srv.dying():  # the task exists, its reply is lost in flight
+        if fault == "reset" or srv.dying(self.kill_now):  # the task exists, its reply is lost in flight
             with srv.lock:
                 srv.lost_replies += 1
             if fault == "reset":
@@ -468,33 +476,27 @@ def _check_out(out: Path) -> None:
             assert DASHSCOPE_KEY.encode() not in data and OPENAI_KEY.encode() not in data, path
 
 
-def test_sigkill_anywhere_then_resume_pays_once_and_selects_as_an_uninterrupted_run(scene):
-    # the uninterrupted run, without faults
-    clean = _server(scene, faults=False, seed=0)
-    whole = scene["root"] / "whole"
-    rc, err = _imagine(clean, scene, whole, _config(scene["root"], clean, "clean"), resume=False)
-    assert rc == 0, err
-    clean.shutdown()
-    expected = json.loads((whole / "selection.json").read_text())
-    assert expected["round"] == 2  # round 1 was rejected, the correction made round 2 valid
-    seeds = sorted(clean.created)
-    assert len(seeds) == 6 and set(clean.created.values()) == {1}
-    _check_out(whole)
-
-    rng = np.random.default_rng(23)
-    kills, chain, servers = 0, 0, []
-    while kills < KILLS:
-        chain += 1
-        server = _server(scene, faults=True, seed=chain)
+def _kill_chains(scene: dict[str, Path], worker: int, expected: dict[str, Any],
+                 seeds: list[int]) -> tuple[int, list[Loopback]]:  # fmt: skip
+    """Chains of runs, each killed at a seeded request and resumed until one finishes, until this
+    worker has killed KILLS / WORKERS times; each chain's OUT checked against the uninterrupted run."""
+    rng = np.random.default_rng(23 + worker)
+    kills, servers = 0, []
+    while kills < KILLS // WORKERS:
+        chain = f"{worker}-{len(servers) + 1}"
+        server = _server(scene, faults=True, seed=100 * worker + len(servers) + 1)
         servers.append(server)
         config, out = _config(scene["root"], server, f"chain-{chain}"), scene["root"] / f"chain-{chain}"
         resume, runs = False, 0
         while True:
             runs += 1
             assert runs < 40, f"chain {chain} does not finish"
-            kill_at = int(rng.integers(1, 14)) if kills < KILLS else None
+            kill_at = int(rng.integers(1, 14)) if kills < KILLS // WORKERS else None
+            after_reply = bool(rng.integers(0, 2))
+            if runs == 1 and len(servers) == 1:  # each worker's first run dies with its first submit
+                kill_at, after_reply = KILL_AT_SUBMIT, False  # in flight: the resumed run must find it
             rc, err = _imagine(server, scene, out, config, resume=resume, kill_at=kill_at,
-                               after_reply=bool(rng.integers(0, 2)))  # fmt: skip
+                               after_reply=after_reply)  # fmt: skip
             resume = True
             if rc == -signal.SIGKILL:
                 kills += 1
@@ -509,6 +511,28 @@ def test_sigkill_anywhere_then_resume_pays_once_and_selects_as_an_uninterrupted_
         assert sorted(server.created) == seeds and set(server.created.values()) == {1}, server.created
         assert server.unauthorised == [] and server.protocol_errors == []
         _check_out(out)
+    return kills, servers
+
+
+def test_sigkill_anywhere_then_resume_pays_once_and_selects_as_an_uninterrupted_run(scene):
+    # the uninterrupted run, without faults
+    clean = _server(scene, faults=False, seed=0)
+    whole = scene["root"] / "whole"
+    rc, err = _imagine(clean, scene, whole, _config(scene["root"], clean, "clean"), resume=False)
+    assert rc == 0, err
+    clean.shutdown()
+    expected = json.loads((whole / "selection.json").read_text())
+    assert expected["round"] == 2  # round 1 was rejected, the correction made round 2 valid
+    seeds = sorted(clean.created)
+    assert len(seeds) == 6 and set(clean.created.values()) == {1}
+    _check_out(whole)
+
+    # two workers (the suite's second core), each killing its chains at KILLS / 2 seeded points
+    with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
+        jobs = [pool.submit(_kill_chains, scene, w, expected, seeds) for w in range(WORKERS)]
+        done = [job.result() for job in jobs]
+    kills = sum(k for k, _ in done)
+    servers = [server for _, chains in done for server in chains]
 
     injected = sum((s.injected for s in servers), collections.Counter())
     assert kills >= KILLS
