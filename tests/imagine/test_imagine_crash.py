@@ -4,8 +4,9 @@ A loopback HTTP server (a real socket, so the client can die mid-request) speaks
 video protocol (submit, task poll, task list, result download) and the OpenAI chat protocol (the
 VLM), with seeded faults: 429 + Retry-After, 500, 503, dropped connections (a dropped submit after
 the task was created: a reply lost in flight) and cut-off downloads. A 2-round ``tadreamer imagine``
-runs against it in a subprocess and is killed with SIGKILL at seeded points (after the k-th request
-the server receives from it, before or after answering), then resumed until it finishes. Asserted:
+runs against it in a process of its own (forked from a warmed-up interpreter, :data:`ZYGOTE`) and is
+killed with SIGKILL at seeded points (after the k-th request the server receives from it, before or
+after answering), then resumed until it finishes. Asserted:
 each candidate's task was created once, the same selection as an uninterrupted run, every MP4 in
 OUT decodes, and neither API key is anywhere under OUT.
 
@@ -24,6 +25,7 @@ import http.server
 import io
 import json
 import os
+import select
 import signal
 import socket
 import struct
@@ -79,7 +81,8 @@ class Loopback(http.server.ThreadingHTTPServer):
         self.lost_replies = 0
         self.unauthorised: list[str] = []
         self.listings = 0
-        self.proc: subprocess.Popen[bytes] | None = None
+        self.run: Run | None = None
+        self.kill_pending = False
         self.kill_at: int | None = None
         self.kill_after_reply = False
         self.received = 0
@@ -96,9 +99,18 @@ class Loopback(http.server.ThreadingHTTPServer):
     def url(self) -> str:
         return f"http://127.0.0.1:{self.server_address[1]}"
 
-    def arm(self, proc: subprocess.Popen[bytes], kill_at: int | None, after_reply: bool) -> None:
+    def arm(self, kill_at: int | None, after_reply: bool) -> None:
+        """Kill the next run at its ``kill_at``-th request (before or after answering it)."""
         with self.lock:
-            self.proc, self.kill_at, self.kill_after_reply, self.received = proc, kill_at, after_reply, 0
+            self.run, self.kill_pending = None, False
+            self.kill_at, self.kill_after_reply, self.received = kill_at, after_reply, 0
+
+    def attach(self, run: Run | None) -> None:
+        """The run the armed kill is for (a kill due before it was known happens now)."""
+        with self.lock:
+            self.run, pending = run, self.kill_pending
+        if run is not None and pending:
+            run.kill()
 
     def dying(self, kill_now: bool) -> bool:
         """Whether the client was killed with the request now being handled in flight."""
@@ -106,9 +118,11 @@ class Loopback(http.server.ThreadingHTTPServer):
             return kill_now and not self.kill_after_reply
 
     def kill(self) -> None:
-        proc = self.proc
-        if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGKILL)
+        with self.lock:
+            run = self.run
+            self.kill_pending = run is None
+        if run is not None:
+            run.kill()
 
     def fault_for(self, key: str, kinds: tuple[str, ...], p: float = FAULT_P) -> str | None:
         """The fault of this arrival of request ``key``: chosen by a hash of the key (so the
@@ -439,24 +453,122 @@ def _env(root: Path) -> dict[str, str]:
         TADREAMER_CACHE_DIR=str(root / "cache"),
         NO_PROXY="127.0.0.1,localhost",
         OMP_NUM_THREADS="1",
+        OPENBLAS_NUM_THREADS="1",  # no BLAS threads in the zygote: forking it stays safe
     )
     return env
 
 
-def _imagine(server: Loopback, scene: dict[str, Path], out: Path, config: Path, *, resume: bool,
-             kill_at: int | None = None, after_reply: bool = False) -> tuple[int, str]:  # fmt: skip
-    command = [sys.executable, "-m", "tadreamer", "imagine", "--image", str(scene["image"]),
-               "--instruction", "drive to the door", "--out", str(out), "--config", str(config),
-               "--no-cache", "--quiet", *(["--resume"] if resume else [])]  # fmt: skip
-    proc = subprocess.Popen(command, env=_env(scene["root"]), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    server.arm(proc, kill_at, after_reply)
+#: A warmed-up interpreter that forks one ``tadreamer imagine`` per request (stdin: a JSON line
+#: ``{"argv", "log"}``; stdout: ``{"pid"}`` when it started, ``{"status"}`` when it ended), so that
+#: 20+ runs do not each pay the imports (it halves the test's CPU time). It stays single-threaded
+#: (no BLAS threads either), so forking it is safe; each child is a process of its own, killed with
+#: SIGKILL like any other.
+ZYGOTE = """
+import json, os, sys
+import openai, tadreamer.backends.video.dashscope, tadreamer.backends.vlm.openai, tadreamer.imagine.loop
+from tadreamer.cli.app import main
+print(json.dumps({"ready": os.getpid()}), flush=True)
+for line in sys.stdin:
+    job = json.loads(line)
+    pid = os.fork()
+    if pid == 0:
+        log = os.open(job["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+        os.dup2(log, 1)
+        os.dup2(log, 2)
+        sys.argv = ["tadreamer", *job["argv"]]
+        code = 1
+        try:
+            main()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+    print(json.dumps({"pid": pid}), flush=True)
+    _, status = os.waitpid(pid, 0)
+    print(json.dumps({"status": os.waitstatus_to_exitcode(status)}), flush=True)
+"""
+
+
+class Zygote:
+    """The forking interpreter of one worker."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", ZYGOTE], env=env, text=True, stdin=subprocess.PIPE, stdout=subprocess.PIPE
+        )
+        self.pid = json.loads(self.read(120))["ready"]
+
+    def read(self, timeout_s: float) -> str:
+        assert self.proc.stdout is not None
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout_s)
+        assert ready, f"the zygote said nothing for {timeout_s} s"
+        return self.proc.stdout.readline()
+
+    def start(self, argv: list[str], log: Path) -> Run:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(json.dumps({"argv": argv, "log": str(log)}) + "\n")
+        self.proc.stdin.flush()
+        return Run(self, json.loads(self.read(60))["pid"])
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        self.proc.wait(timeout=30)
+
+
+class Run:
+    """One forked run: killed only while it is still the zygote's unreaped child."""
+
+    def __init__(self, zygote: Zygote, pid: int) -> None:
+        self.zygote, self.pid, self.ended = zygote, pid, False
+
+    def kill(self) -> None:
+        try:
+            status = Path(f"/proc/{self.pid}/status").read_text()
+        except OSError:
+            return
+        fields = dict(line.split(":\t", 1) for line in status.splitlines() if ":\t" in line)
+        if not self.ended and fields.get("PPid", "").strip() == str(self.zygote.pid):
+            os.kill(self.pid, signal.SIGKILL)
+
+    def wait(self, timeout_s: float) -> int:
+        try:
+            status = int(json.loads(self.zygote.read(timeout_s))["status"])
+        except AssertionError:
+            self.kill()
+            raise
+        self.ended = True
+        return status
+
+
+def _imagine(
+    server: Loopback,
+    zygote: Zygote,
+    scene: dict[str, Path],
+    out: Path,
+    config: Path,
+    *,
+    resume: bool,
+    kill_at: int | None = None,
+    after_reply: bool = False,
+) -> tuple[int, str]:
+    """One ``tadreamer imagine`` into ``out``: its exit status (-9: killed) and its output."""
+    argv = ["imagine", "--image", str(scene["image"]), "--instruction", "drive to the door"]
+    argv += ["--out", str(out), "--config", str(config), "--no-cache", "--quiet"]
+    argv += ["--resume"] if resume else []
+    log = out.with_name(out.name + ".log")
+    server.arm(kill_at, after_reply)
+    run = zygote.start(argv, log)
+    server.attach(run)
     try:
-        _, err = proc.communicate(timeout=240)
+        rc = run.wait(240)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        server.arm(proc, None, False)
-    return proc.returncode, err.decode(errors="replace")
+        server.arm(None, False)
+    return rc, log.read_text(errors="replace")
 
 
 def _server(scene: dict[str, Path], faults: bool, seed: int) -> Loopback:
@@ -480,6 +592,15 @@ def _kill_chains(scene: dict[str, Path], worker: int, expected: dict[str, Any],
                  seeds: list[int]) -> tuple[int, list[Loopback]]:  # fmt: skip
     """Chains of runs, each killed at a seeded request and resumed until one finishes, until this
     worker has killed KILLS / WORKERS times; each chain's OUT checked against the uninterrupted run."""
+    zygote = Zygote(_env(scene["root"]))
+    try:
+        return _chains(zygote, scene, worker, expected, seeds)
+    finally:
+        zygote.close()
+
+
+def _chains(zygote: Zygote, scene: dict[str, Path], worker: int, expected: dict[str, Any],
+            seeds: list[int]) -> tuple[int, list[Loopback]]:  # fmt: skip
     rng = np.random.default_rng(23 + worker)
     kills, servers = 0, []
     while kills < KILLS // WORKERS:
@@ -495,7 +616,7 @@ def _kill_chains(scene: dict[str, Path], worker: int, expected: dict[str, Any],
             after_reply = bool(rng.integers(0, 2))
             if runs == 1 and len(servers) == 1:  # each worker's first run dies with its first submit
                 kill_at, after_reply = KILL_AT_SUBMIT, False  # in flight: the resumed run must find it
-            rc, err = _imagine(server, scene, out, config, resume=resume, kill_at=kill_at,
+            rc, err = _imagine(server, zygote, scene, out, config, resume=resume, kill_at=kill_at,
                                after_reply=after_reply)  # fmt: skip
             resume = True
             if rc == -signal.SIGKILL:
@@ -518,7 +639,11 @@ def test_sigkill_anywhere_then_resume_pays_once_and_selects_as_an_uninterrupted_
     # the uninterrupted run, without faults
     clean = _server(scene, faults=False, seed=0)
     whole = scene["root"] / "whole"
-    rc, err = _imagine(clean, scene, whole, _config(scene["root"], clean, "clean"), resume=False)
+    zygote = Zygote(_env(scene["root"]))
+    try:
+        rc, err = _imagine(clean, zygote, scene, whole, _config(scene["root"], clean, "clean"), resume=False)
+    finally:
+        zygote.close()
     assert rc == 0, err
     clean.shutdown()
     expected = json.loads((whole / "selection.json").read_text())
