@@ -148,6 +148,8 @@ async def run_imagine(
         resume=resume,
     )
     run.out.mkdir(parents=True, exist_ok=True)
+    if resume:
+        artifacts.clear_temporaries(run.out)
     status, error = "failed", None
     try:
         # 1. Navigation prompt from the observation and the instruction.

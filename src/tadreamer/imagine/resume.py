@@ -6,6 +6,10 @@ video and verdict, when the record is for the same seed, prompt and video backen
 generated again through the backend, which resumes from its own state file
 (``candidate-J.task.json``): a submitted DashScope task is polled, never resubmitted, and a video
 whose download was cut short is downloaded again (:mod:`tadreamer.backends.video.dashscope`).
+A killed run may leave the temporary files of its atomic writes (``.NAME.XXXX.tmp.SUFFIX``, from
+:func:`tadreamer.io.atomic.atomic_path`); :func:`tadreamer.imagine.artifacts.clear_temporaries`
+removes them before the run goes on (and ``clear_outputs`` with them), so every file left in OUT is
+a whole one.
 """
 
 from __future__ import annotations
