@@ -90,6 +90,7 @@ def imagine(
     on_event: EventSink | None = None,
     budget: VideoBudget | None = None,
     resume: bool = False,
+    first_pose: Sequence[float] | None = None,
 ) -> ImagineResult:
     """Blocking form of :func:`run_imagine` (runs its own event loop)."""
     return asyncio.run(
@@ -105,6 +106,7 @@ def imagine(
             on_event=on_event,
             budget=budget,
             resume=resume,
+            first_pose=first_pose,
         )
     )
 
@@ -122,6 +124,7 @@ async def run_imagine(
     on_event: EventSink | None = None,
     budget: VideoBudget | None = None,
     resume: bool = False,
+    first_pose: Sequence[float] | None = None,
 ) -> ImagineResult:
     """Imagine a navigation video for ``instruction`` from the observation's first frame.
 
@@ -133,6 +136,8 @@ async def run_imagine(
     shared with other runs (a batch's): each round runs only the candidates it grants.
     ``resume``: continue an interrupted run in ``out`` (:mod:`tadreamer.imagine.resume`): its
     finished candidates are kept, the others generated through the backend's own resumable state.
+    ``first_pose``: the first frame's body pose (16 values, :attr:`VideoRequest.first_pose`), passed
+    to every generation request.
     """
     run = _Run(
         out=Path(out),
@@ -146,6 +151,7 @@ async def run_imagine(
         on_event=on_event,
         shared_budget=budget,
         resume=resume,
+        first_pose=None if first_pose is None else tuple(float(v) for v in first_pose),
     )
     run.out.mkdir(parents=True, exist_ok=True)
     status, error = "failed", None
@@ -195,6 +201,7 @@ class _Run:
     on_event: EventSink | None
     shared_budget: VideoBudget | None = None
     resume: bool = False
+    first_pose: tuple[float, ...] | None = None
     navigation: NavigationPrompt | None = None
     fix: str = ""
     rounds: list[RoundRecord] = field(default_factory=list)
@@ -280,6 +287,7 @@ class _Run:
             negative_prompt=self.prompts.negative,
             duration_s=self.config.duration_s,
             resolution=self.config.resolution,
+            first_pose=self.first_pose,
         )
         self.emit("generating", r, j, f"seed {seed}")
         t0 = time.perf_counter()

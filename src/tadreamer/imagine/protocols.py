@@ -135,6 +135,10 @@ class VideoRequest:
     negative_prompt: str = ""
     duration_s: float = 5.0
     resolution: str = "720P"
+    #: The body pose T_world_body (16 values, row-major) the first frame was taken at, in the
+    #: robot's odometry frame, when the caller knows it (a mission re-imagining mid-route). A
+    #: model ignores it (the frame is its condition); the simulator renders from it.
+    first_pose: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

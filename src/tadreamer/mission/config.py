@@ -18,6 +18,8 @@ the run config's unified schema takes it over::
     recalibrate = "warm"       # or "cold": every re-calibration from scratch
     focus_m = 4.0              # a warm re-calibration fits the points this near the route ahead (0: all)
     modes = "strict"           # the planner's mode policy ("repair": fly around blocked legs)
+    max_reimaginations = 2     # new imagine rounds from the current frame when the route ahead
+                               # cannot be planned or the calibration is voided (0: never)
     [mission.sim]              # the simulated world `tadreamer mission` runs in
     scenario = "red-box-2"
     seed = 0
@@ -40,7 +42,7 @@ LOOPS = ("closed", "open")
 RECALIBRATE = ("warm", "cold")
 MODES = ("strict", "repair")
 #: Keys where 0 means "off" (every other number must be > 0).
-ZERO_ALLOWED = ("plan_frames", "focus_m")
+ZERO_ALLOWED = ("plan_frames", "focus_m", "max_reimaginations")
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,7 @@ class MissionConfig:
     recalibrate: str = "warm"
     focus_m: float = 4.0
     modes: str = "strict"
+    max_reimaginations: int = 2
 
     def __post_init__(self) -> None:
         for name, choices in (("loop", LOOPS), ("recalibrate", RECALIBRATE), ("modes", MODES)):

@@ -17,6 +17,11 @@ Steps of :func:`run_mission`:
 3. :func:`decide` says what next: the goal reached in the expected mode, a stop condition
    (collision, iterations, robot time, wall time, no plan) or another iteration.
 
+When the route ahead cannot be planned (and no command is left to follow) or the calibration is
+voided, the closed loop re-imagines instead of step 2 (:mod:`tadreamer.mission.reimagine`, within
+``max_reimaginations``): the robot comes to rest, a new imagine round runs from its observation,
+and the next iteration calibrates the new route cold. A spent budget is said in the decision.
+
 The open loop is step 0, one plan on the first frame and its execution to the end: the paper's
 one-shot pipeline, for comparison. Each iteration is a frozen :class:`Iteration` record; files are
 written by :mod:`tadreamer.mission.files` when ``out`` is given.
@@ -39,6 +44,7 @@ from tadreamer.frames import FloatArray, Frame, invert_transform, transform_poin
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
 from tadreamer.mission.recalibrate import Recalibration, recalibrate
+from tadreamer.mission.reimagine import Reimagination, ReimaginationSpend, reimagine_here, why_reimagine
 from tadreamer.mission.replan import (
     brake,
     contradictions,
@@ -138,7 +144,8 @@ class Iteration:
     time from 0 at this iteration: after a replan, braking to rest on the last command for
     ``brake_s``, then the plan; the rest of the last command when it was kept), how far it
     was executed (``until``) and why it stopped there (``stopped_by``), and wall seconds per step
-    (``seconds``)."""
+    (``seconds``); ``reimagination`` the round this iteration made instead of executing (None:
+    none), ``reimaginations`` the spend so far."""
 
     index: int
     t: float
@@ -155,6 +162,8 @@ class Iteration:
     stopped_by: str
     seconds: dict[str, float]
     warnings: tuple[str, ...] = ()
+    reimagination: Reimagination | None = None
+    reimaginations: ReimaginationSpend | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -172,13 +181,17 @@ class Iteration:
             "stopped_by": self.stopped_by,
             "seconds": dict(self.seconds),
             "warnings": list(self.warnings),
+            "reimagination": None if self.reimagination is None else self.reimagination.to_dict(),
+            "reimaginations": None if self.reimaginations is None else self.reimaginations.to_dict(),
         }
 
 
 @dataclass(frozen=True, eq=False)
 class MissionResult:
     """A whole mission: its iterations, the executed states (estimates, ``world``), the final
-    decision, the counts the benchmark reports and the map it ended with."""
+    decision, the counts the benchmark reports and the map it ended with. ``imagination`` and
+    ``T_world_start`` are the route's last imagination and its frame (the first one unless the
+    loop re-imagined: ``reimagination`` has every round)."""
 
     config: MissionConfig
     iterations: tuple[Iteration, ...]
@@ -192,10 +205,17 @@ class MissionResult:
     seconds: float
     reimaginations: int = 0
     notes: tuple[str, ...] = field(default_factory=tuple)
+    reimagination: ReimaginationSpend | None = None
 
     @property
     def reached(self) -> bool:
         return self.decision.action == "reached"
+
+    @property
+    def videos(self) -> int:
+        """Videos generated in the mission: its first imagination's and every re-imagination's."""
+        spend = self.reimagination
+        return self.imagination.videos if spend is None else spend.initial_videos + spend.videos
 
     @property
     def recalibrations(self) -> int:
@@ -227,7 +247,8 @@ class MissionResult:
             "iterations": len(self.iterations),
             "recalibrations": self.recalibrations,
             "reimaginations": self.reimaginations,
-            "videos": self.imagination.videos,
+            "videos": self.videos,
+            "reimagination": None if self.reimagination is None else self.reimagination.to_dict(),
             "imagination_source": self.imagination.source,
             "goal": {
                 "frame": "world",
@@ -288,6 +309,7 @@ def run_mission(
     map_s = 0.0  # wall time of the map updates since the last iteration
     last_end: FloatArray | None = None  # where the last command that was run to its end ended
     whole_route = False  # whether the command being executed plans the whole rest of the route
+    spend = ReimaginationSpend(cfg.max_reimaginations, initial_videos=imagination.videos)
     while True:
         t_iter = time.perf_counter()
         t_begin = float(state.t)
@@ -367,6 +389,31 @@ def run_mission(
         else:
             no_plan = error or "planning failed"
         seconds = {"map_update_s": map_s, "calibrate_s": t_cal - t_iter, "plan_s": t_plan - t_cal}
+        # 1b. re-imagine instead of executing when this imagination no longer serves
+        voided = (voiding or "must not use") if recal.calibration.must_not_use else None
+        why = why_reimagine(no_plan, voided) if cfg.loop == "closed" else None
+        reimagined = None
+        if why is not None and spend.left == 0:
+            if no_plan is not None:
+                no_plan = f"{no_plan}; {spend.exhausted()}"
+            else:
+                notes.append(f"{why}; {spend.exhausted()}")
+        elif why is not None:
+            reimagined = reimagine_here(
+                world, imaginer, instruction, stopping=stopping, measured=measured, state=state,
+                iteration=len(iterations), reason=why, executed=executed,
+            )  # fmt: skip
+            spend = spend.plus(reimagined.record)
+            state, measured, update = reimagined.state, reimagined.measured, reimagined.update
+            collision, command, done_on_command = reimagined.collision, None, 0.0
+            seconds["reimagine_s"] = reimagined.record.seconds
+            if (new := reimagined.record.route) is not None:  # the new route replaces the rest
+                imagination, T_world_start, fused = new.imagination, new.T_world_start, new.fused
+                route_start, image_hfov = new.route_start, new.image_hfov
+                T_start_world = invert_transform(T_world_start)
+                previous, progress, last_end, whole_route, no_plan = None, 0, None, False, None
+            else:
+                notes.append(f"re-imagination failed: {reimagined.record.error}")
         # 2. execute to the next decision point, observing on the way
         until, stopped_by = 0.0, "no plan"
         executing: Trajectory | None = None
@@ -383,6 +430,8 @@ def run_mission(
             )
             done_on_command += until
             seconds["execute_s"] = time.perf_counter() - t_exec
+        if reimagined is not None:
+            stopped_by = "re-imagination"
         seconds["iteration_s"] = seconds["map_update_s"] + seconds["calibrate_s"] + seconds["plan_s"]
         record = Iteration(
             len(iterations),
@@ -400,6 +449,8 @@ def run_mission(
             stopped_by,
             seconds,
             tuple(notes),
+            reimagination=None if reimagined is None else reimagined.record,
+            reimaginations=spend,
         )
         iterations.append(record)
         if on_iteration is not None:
@@ -440,6 +491,8 @@ def run_mission(
         imagination,
         measured,
         time.perf_counter() - started,
+        reimaginations=spend.count,
+        reimagination=spend,
     )
 
 

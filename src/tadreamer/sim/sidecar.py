@@ -12,7 +12,11 @@ video's SHA-256 so a replaced or re-encoded video is detected::
 
     {"source": "sim", "format": 1, "video": "candidate-0.mp4", "video_sha256": "…",
      "spec": {"scenario": "kfc", "seed": 3, "failures": [{"kind": "scene-cut", "onset_s": null}],
-              "distortion": "default" | {DistortionConfig fields}, "config": {ImaginationConfig fields}}}
+              "distortion": "default" | {DistortionConfig fields}, "config": {ImaginationConfig fields},
+              "start_pose": [16 values]}}   # only when rendered from a pose other than the start
+
+A ``start_pose`` (T_world_body, row-major) renders the candidate from there: the rest of the
+scenario's true route from that pose (:func:`tadreamer.sim.rebase.rebase_scenario`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from tadreamer.errors import InputFileError, ValidationError
 from tadreamer.io.atomic import read_json, write_json_atomic
@@ -33,7 +39,8 @@ from tadreamer.sim.imagination import (
     parse_failure,
     simulate_candidate,
 )
-from tadreamer.sim.scenarios import get_scenario
+from tadreamer.sim.rebase import rebase_scenario
+from tadreamer.sim.scenarios import Scenario, get_scenario
 
 __all__ = [
     "SIDECAR_FORMAT",
@@ -57,7 +64,9 @@ class CandidateSpec:
     ``failures``: ``(kind, onset_s | None)`` pairs as given (None: the kind's default onset);
     ``distortion``: a preset name (:data:`~tadreamer.sim.distortion.DISTORTION_PRESETS`) or a
     :class:`~tadreamer.sim.distortion.DistortionConfig` to draw the realisation from (seeded by
-    ``seed``); ``config``: the clip settings. ``source`` is always ``"sim"``.
+    ``seed``); ``config``: the clip settings; ``start_pose``: the body pose (16 values,
+    row-major T_world_body) to render from, None for the scenario's start. ``source`` is always
+    ``"sim"``.
     """
 
     scenario: str
@@ -66,6 +75,7 @@ class CandidateSpec:
     distortion: str | DistortionConfig = "default"
     config: ImaginationConfig = field(default_factory=ImaginationConfig)
     source: str = "sim"
+    start_pose: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         get_scenario(self.scenario)  # unknown names list the valid ones
@@ -82,6 +92,18 @@ class CandidateSpec:
             )
         if self.source != "sim":
             raise ValidationError(f"a simulation sidecar's source is 'sim', got {self.source!r}")
+        if self.start_pose is not None:
+            pose = np.asarray(self.start_pose, dtype=np.float64).reshape(-1)
+            if pose.shape != (16,) or not np.all(np.isfinite(pose)):
+                raise ValidationError("candidate start_pose must be 16 finite values (a row-major 4×4)")
+            object.__setattr__(self, "start_pose", tuple(float(v) for v in pose))
+
+    def scenario_object(self) -> Scenario:
+        """The scenario the candidate is rendered in: from ``start_pose`` when it has one."""
+        scenario = get_scenario(self.scenario)
+        if self.start_pose is None:
+            return scenario
+        return rebase_scenario(scenario, np.asarray(self.start_pose).reshape(4, 4))
 
     @property
     def distortion_config(self) -> DistortionConfig:
@@ -90,20 +112,23 @@ class CandidateSpec:
 
     def to_dict(self) -> dict[str, Any]:
         d = self.distortion
-        return {
+        out = {
             "scenario": self.scenario,
             "seed": self.seed,
             "failures": [{"kind": k.value, "onset_s": onset} for k, onset in self.failures],
             "distortion": d if isinstance(d, str) else d.to_dict(),
             "config": self.config.to_dict(),
         }
+        if self.start_pose is not None:
+            out["start_pose"] = list(self.start_pose)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> CandidateSpec:
         """Inverse of :meth:`to_dict`; bad values raise ValidationError naming the field."""
         if not isinstance(data, Mapping):
             raise ValidationError("candidate spec must be a JSON object")
-        unknown = set(data) - {"scenario", "seed", "failures", "distortion", "config"}
+        unknown = set(data) - {"scenario", "seed", "failures", "distortion", "config", "start_pose"}
         if unknown:
             raise ValidationError(f"candidate spec has unknown fields: {', '.join(sorted(unknown))}")
         if "scenario" not in data:
@@ -122,7 +147,13 @@ class CandidateSpec:
         else:
             raise ValidationError("candidate spec 'distortion' must be a preset name or an object")
         config = ImaginationConfig.from_dict(data.get("config", {}))
-        return cls(str(data["scenario"]), data.get("seed", 0), tuple(failures), distortion, config)
+        pose = data.get("start_pose")
+        if pose is not None and not isinstance(pose, list):
+            raise ValidationError("candidate spec 'start_pose' must be a list of 16 numbers")
+        return cls(
+            str(data["scenario"]), data.get("seed", 0), tuple(failures), distortion, config,
+            start_pose=None if pose is None else tuple(pose),
+        )  # fmt: skip
 
 
 def simulate_from_spec(
@@ -131,7 +162,7 @@ def simulate_from_spec(
     """Re-create the candidate ``spec`` describes (deterministic: bit-identical on every call)."""
     failures = [kind if onset is None else (kind, onset) for kind, onset in spec.failures]
     return simulate_candidate(
-        get_scenario(spec.scenario),
+        spec.scenario_object(),
         seed=spec.seed,
         distortion=spec.distortion_config,
         failures=failures,

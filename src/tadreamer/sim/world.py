@@ -208,6 +208,10 @@ class SimWorld:
     def true_position(self) -> FloatArray:
         return np.array(self._true, dtype=np.float64)
 
+    @property
+    def true_yaw(self) -> float:
+        return float(self._yaw_true)
+
     # ------------------------------------------------------------------ internals
 
     def _state(self) -> RobotState:
@@ -335,25 +339,46 @@ def _command(
 class SimImaginer:
     """The sim video and reconstruction backends behind the loop's ``Imaginer``: one candidate of
     the scenario's imagination model (:func:`tadreamer.sim.imagination.simulate_candidate`, a
-    distorted world rendered along the true route) from ``seed``. It imagines from the start pose
-    only (the model renders the scenario's route, not from the robot's current pose)."""
+    distorted world rendered along the true route) per round.
 
-    def __init__(self, scenario: Scenario, seed: int = 0, camera: CameraConfig | None = None) -> None:
+    Each round renders from the robot's current pose (:func:`tadreamer.sim.rebase.rebase_scenario`:
+    the rest of the true route from there, in the world as it is now): the true pose and scene
+    when ``world`` is given (the frame the robot sees was taken there), else the observation's
+    odometry estimate in the scenario's scene. The first round at the start pose is the
+    scenario's own candidate from ``seed``; round k > 0 draws its distortion from
+    ``seed + ROUND_SEED_STEP · k`` (a new video, not the same one again)."""
+
+    #: The seed offset of each further round.
+    ROUND_SEED_STEP = 100_003
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int = 0,
+        camera: CameraConfig | None = None,
+        world: SimWorld | None = None,
+    ) -> None:
         self.scenario = scenario
         self.seed = seed
         self.camera = camera or CameraConfig(96, 72, 80.0)
+        self.world = world
         self.rounds = 0
 
     def imagine(self, observation: Sensing, instruction: str) -> Imagination:
         from tadreamer.sim.distortion import distortion_preset
         from tadreamer.sim.imagination import ImaginationConfig, simulate_candidate
+        from tadreamer.sim.rebase import rebase_scenario
 
-        if self.rounds:
-            raise ValidationError("the sim imaginer renders from the start pose only; it cannot re-imagine")
+        if self.world is not None:
+            pose = body_pose(self.world.true_position, self.world.true_yaw)
+            scenario = rebase_scenario(self.scenario, pose, observation.state.mode, self.world.scene)
+        else:
+            scenario = rebase_scenario(self.scenario, observation.T_world_body, observation.state.mode)
+        seed = self.seed + self.ROUND_SEED_STEP * self.rounds
         self.rounds += 1
         candidate = simulate_candidate(  # the route untied, as the pipeline's sim video (its note)
-            self.scenario,
-            seed=self.seed,
+            scenario,
+            seed=seed,
             config=ImaginationConfig(camera=self.camera),
             distortion=distortion_preset("independent"),
         )

@@ -4,8 +4,10 @@ rates of the paper's Table I. A simulation, never a model's output.
 Each request renders one candidate of a built-in scenario (:mod:`tadreamer.sim.scenarios`) through
 :func:`tadreamer.sim.sidecar.render_candidate`: the MP4, and beside it ``<stem>.sim.json`` with
 everything needed to re-create the candidate (for the sim reconstruction backend) and its
-ground-truth failures (for the sim judge). The first frame of the request is not used: the
-simulator renders its scenario's own start view.
+ground-truth failures (for the sim judge). The first frame's pixels are not used: the simulator
+renders its scenario's own view, from the scenario's start, or from the request's ``first_pose``
+when it has one (a mission re-imagining mid-route: the rest of the true route from there, in
+the scenario's static scene; the sidecar records the pose).
 
 **Failure model (a simulation of prompt adherence, not a measurement).** A candidate gets at
 most one injected failure. Under the default prompts it fails with probability ``1 - usable``,
@@ -178,6 +180,7 @@ class SimVideoGenerator:
             failures=tuple((k, None) for k in self.failures_for(request)),
             distortion=self.distortion,
             config=self.config,
+            start_pose=request.first_pose,
         )
 
     async def generate(self, request: VideoRequest, out: Path, state: Path) -> VideoResult:

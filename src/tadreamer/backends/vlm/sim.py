@@ -115,7 +115,7 @@ class SimVLM:
 
     def _modes(self, parts: Sequence[Part]) -> dict[str, Any]:
         spec = read_sidecar(_one_video(parts, "modes").path)
-        timeline = get_scenario(spec.scenario).timeline
+        timeline = spec.scenario_object().timeline  # from the pose it was rendered from
         return {"segments": [{"takeoff_s": a, "land_s": b} for a, b in timeline.segments]}
 
 
