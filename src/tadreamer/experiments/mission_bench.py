@@ -105,7 +105,7 @@ def run_cell(
         "iterations": len(result.iterations),
         "recalibrations": result.recalibrations,
         "reimaginations": result.reimaginations,
-        "videos": result.imagination.videos,
+        "videos": result.videos,
         "seconds": time.perf_counter() - started,
         "max_iteration_s": max(secs) if secs else 0.0,
     }
@@ -132,7 +132,7 @@ def simulated_mission(
     base, variant = split_variant(scenario)
     sc, arrivals = dynamic_variant(variant) if variant else (get_scenario(base), ())
     world = SimWorld(sc, seed, arrivals=arrivals)
-    imaginer = SimImaginer(sc, seed)
+    imaginer = SimImaginer(sc, seed, world=world)  # re-imagines from the true pose, in the world as it is
     first_seen: list[Any] = []
     observe = world.observe
 
