@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -19,8 +20,10 @@ def mission_command(
         Path,
         typer.Option(
             "--config",
-            help="Run config (TOML) with a \\[mission] table (horizon, tolerances, limits) and "
-            "\\[mission.sim] (scenario, seed); \\[run] out is the output folder.",
+            help="Run config (TOML) with a \\[mission] table (horizon, tolerances, limits, "
+            "max_reimaginations) and \\[mission.sim] (scenario, seed); \\[run] out is the output "
+            "folder. With \\[imagine] (and \\[reconstruct]) tables the loop imagines through those "
+            "backends, as `tadreamer run` does (sim or real services); without, through the simulator.",
         ),
     ],
     out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: \\[run] out).")] = None,
@@ -37,15 +40,21 @@ def mission_command(
     """Run one mission in the scenario's simulated world (sensor noise, odometry drift and tracking
     errors from the seed) and judge the robot's true path against the exact scene.
 
+    When the route ahead cannot be planned or the calibration is voided, the loop re-imagines from
+    the robot's current frame (at most \\[mission] max_reimaginations times).
+
     Writes OUT/observation/ (the first frame as the loop saw it) and OUT/mission/: iter-K/ per
-    iteration (map update, calibration, remaining route, trajectory), executed.json, truth.json (the
-    true path), summary.json and map.ply. Exit 0 when the mission succeeded, 1 otherwise."""
+    iteration (map update, calibration, remaining route, trajectory, re-imagination), executed.json,
+    truth.json (the true path), summary.json and map.ply; with \\[imagine] backends also
+    imagine-K/ per imagine round. Exit 0 when the mission succeeded, 1 otherwise."""
     from tadreamer.errors import ConfigError
     from tadreamer.experiments.mission_bench import simulated_mission
     from tadreamer.io.atomic import staged_directory
     from tadreamer.mission import load_mission_file
     from tadreamer.mission.config import LOOPS
+    from tadreamer.pipeline.mission import stage_imaginer
     from tadreamer.sim.scenarios import get_scenario
+    from tadreamer.sim.world import SimWorldConfig, split_variant
 
     # 1. the config, checked whole, and the output folder, before anything runs
     spec = load_mission_file(config)
@@ -62,6 +71,12 @@ def mission_command(
     if spec.scenario not in DYNAMIC_VARIANTS:
         get_scenario(spec.scenario)
     preflight(folders={"--out": target}, inputs={"--config": config}, force=force)
+    # the [imagine] backends, checked and built before anything runs (None: the sim imaginer)
+    hfov = math.radians(SimWorldConfig().camera.hfov_deg)
+    stage = stage_imaginer(config, scenario=split_variant(spec.scenario)[0], camera_hfov=hfov)
+    if stage is not None and not quiet:
+        kind = "simulated" if stage.simulated else "models"
+        console.print(f"imagining through the config's [imagine] backends ({kind})", markup=False)
     # 2. the mission, a line per iteration
     steps = Steps("mission (simulated)", settings.max_iterations, quiet=quiet)
     with staged_directory(target) as tmp, steps:
@@ -72,7 +87,10 @@ def mission_command(
             steps.line(f"iteration {it.index}: t={it.t:.1f} s, {how} calibration, {plan}, {it.stopped_by}")
             steps.advance(1)
 
-        result, checks, goal_error = simulated_mission(spec.scenario, spec.seed, settings, tmp, show)
+        imaginer = None if stage is None else stage.fresh(tmp / "mission")
+        result, checks, goal_error = simulated_mission(
+            spec.scenario, spec.seed, settings, tmp, show, imaginer=imaginer
+        )
     # 3. the verdict
     ok = all(checks.values())
     console.print(

@@ -20,7 +20,9 @@ def ros_command(
         typer.Option(
             "--config",
             help="Run config (TOML) with a \\[mission] table, as `tadreamer mission` reads it; "
-            "\\[mission.sim] picks the sim backends' scenario and seed.",
+            "\\[imagine] and \\[reconstruct] name the backends the node imagines through, as "
+            "`tadreamer run` reads them (real services or sim); without \\[imagine], the simulator's "
+            "imaginer. \\[mission.sim] picks the sim backends' scenario and seed.",
         ),
     ],
     out: Annotated[
@@ -40,7 +42,8 @@ def ros_command(
     `_execute_timeout_s:=10`, `_observe_timeout_s:=60`, `_tf_tolerance_s:=0.1`, `_queue:=100`.
     Needs Debian's ROS 1 packages (docs/ros.md); SIGINT shuts it down. With --out (or \\[run] out)
     each mission writes OUT/mission-N/ as `tadreamer mission` does: observation/ (the first
-    observation) and mission/ (iter-K/ per iteration, executed.json, summary.json, map.ply)."""
+    observation) and mission/ (iter-K/ per iteration, executed.json, summary.json, map.ply; with
+    \\[imagine] backends imagine-K/ per imagine round, re-imaginations included)."""
     from tadreamer.errors import ConfigError
     from tadreamer.mission import load_mission_file, run_mission
     from tadreamer.ros.node import MissionNode, import_rospy, ros_argv, world_config_from_params
@@ -49,7 +52,7 @@ def ros_command(
     stray = [a for a in ctx.args if ":=" not in a]
     if stray:
         raise ConfigError(f"unexpected argument {stray[0]!r} (ROS arguments look like name:=value)")
-    imaginer_for, robot = _sim_backends(spec.scenario, spec.seed)
+    imaginer_for, robot, label = _imaginers(config, spec.scenario, spec.seed)
     target = out or spec.out
     if target is not None:
         preflight(folders={"--out": target}, inputs={"--config": config}, force=force)
@@ -62,15 +65,16 @@ def ros_command(
     def mission(world: Any, instruction: str, on_iteration: Any) -> Any:
         if target is None:
             return run_mission(
-                world, imaginer_for(), instruction, robot, spec.mission, on_iteration=on_iteration
+                world, imaginer_for(None), instruction, robot, spec.mission, on_iteration=on_iteration
             )
         missions[0] += 1
         while (target / f"mission-{missions[0]}").exists():  # never over an earlier mission's files
             missions[0] += 1
+        run = target / f"mission-{missions[0]}"
         return _recorded_mission(
-            target / f"mission-{missions[0]}",
+            run,
             world,
-            imaginer_for(),
+            imaginer_for(run / "mission"),
             instruction,
             robot,
             spec.mission,
@@ -78,8 +82,8 @@ def ros_command(
         )
 
     node = MissionNode(rospy, mission, world_config)
-    console.print(f"tadreamer ros: ready (sim backends: {spec.scenario}, seed {spec.seed}); waiting for "
-                  f"an instruction on {node.topics.instruction}")  # fmt: skip
+    console.print(f"tadreamer ros: ready (imagining through {label}); waiting for "
+                  f"an instruction on {node.topics.instruction}", markup=False)  # fmt: skip
     node.spin()
     console.print("tadreamer ros: shut down")
 
@@ -115,14 +119,23 @@ def _recorded_mission(
     return result
 
 
-def _sim_backends(scenario: str, seed: int) -> tuple[Any, Any]:
-    """The sim imaginer (a fresh one per mission: it imagines once) and the scenario's robot."""
+def _imaginers(config: Path, scenario: str, seed: int) -> tuple[Any, Any, str]:
+    """A fresh imaginer per mission (``imaginer_for(folder)``: its imagine rounds under
+    ``folder``, None for none kept), the scenario's robot and what the node imagines through:
+    the config's [imagine] backends (the same factory as `tadreamer mission`), else the sim
+    imaginer of the scenario from ``seed``."""
     from tadreamer.experiments.mission_bench import robot_for
+    from tadreamer.pipeline.mission import stage_imaginer
     from tadreamer.sim.scenarios import get_scenario
     from tadreamer.sim.world import SimImaginer
 
     sc = get_scenario(scenario)
-    return (lambda: SimImaginer(sc, seed)), robot_for(sc)
+    stage = stage_imaginer(config, scenario=scenario)
+    if stage is not None:
+        kind = "simulated" if stage.simulated else "models"
+        return stage.fresh, robot_for(sc), f"the config's [imagine] backends ({kind})"
+    label = f"the sim imaginer: {scenario}, seed {seed}"
+    return (lambda _folder: SimImaginer(sc, seed)), robot_for(sc), label
 
 
 def register(app: typer.Typer) -> None:

@@ -118,11 +118,13 @@ def simulated_mission(
     run: Path | None = None,
     on_iteration: Callable[[Any], None] | None = None,
     tolerance: float = 0.5,
+    imaginer: Any = None,
 ) -> tuple[Any, dict[str, bool], float]:
     """The mission ``config`` in ``scenario``'s simulated world from ``seed``: the result, the
     judge's checks (``tolerance``: the judge's, 0.5 m as the issue's; the loop aims at its own
     ``goal_tolerance_m``) and the goal error (m). With ``run``, its files go there as the mission goes
-    (``observation/``, ``mission/``; plus ``mission/truth.json``, the true path, ``source: sim``)."""
+    (``observation/``, ``mission/``; plus ``mission/truth.json``, the true path, ``source: sim``).
+    ``imaginer``: the loop's Imaginer (default: the sim imaginer of the scenario from ``seed``)."""
     from tadreamer.io.atomic import write_json_atomic
     from tadreamer.mission import run_mission
     from tadreamer.mission.files import write_first_observation, write_iteration, write_result
@@ -132,7 +134,8 @@ def simulated_mission(
     base, variant = split_variant(scenario)
     sc, arrivals = dynamic_variant(variant) if variant else (get_scenario(base), ())
     world = SimWorld(sc, seed, arrivals=arrivals)
-    imaginer = SimImaginer(sc, seed, world=world)  # re-imagines from the true pose, in the world as it is
+    if imaginer is None:  # re-imagines from the true pose, in the world as it is
+        imaginer = SimImaginer(sc, seed, world=world)
     first_seen: list[Any] = []
     observe = world.observe
 

@@ -136,8 +136,8 @@ async def run_imagine(
     shared with other runs (a batch's): each round runs only the candidates it grants.
     ``resume``: continue an interrupted run in ``out`` (:mod:`tadreamer.imagine.resume`): its
     finished candidates are kept, the others generated through the backend's own resumable state.
-    ``first_pose``: the first frame's body pose (16 values, :attr:`VideoRequest.first_pose`), passed
-    to every generation request.
+    ``first_pose``: the first frame's body pose relative to the task's first frame (16 values,
+    :attr:`VideoRequest.first_pose`), passed to every generation request.
     """
     run = _Run(
         out=Path(out),

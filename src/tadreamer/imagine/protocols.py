@@ -135,9 +135,10 @@ class VideoRequest:
     negative_prompt: str = ""
     duration_s: float = 5.0
     resolution: str = "720P"
-    #: The body pose T_world_body (16 values, row-major) the first frame was taken at, in the
-    #: robot's odometry frame, when the caller knows it (a mission re-imagining mid-route). A
-    #: model ignores it (the frame is its condition); the simulator renders from it.
+    #: Where the first frame was taken relative to the first frame of the task (a mission's first
+    #: observation): the body pose T_start_body, 16 values row-major, from the odometry; None: it is
+    #: that first frame. A model ignores it (the frame is its condition); the simulator renders
+    #: from it (a mission re-imagining mid-route).
     first_pose: tuple[float, ...] | None = None
 
 

@@ -6,8 +6,9 @@ candidates, verdicts, selection, mode timeline) into ``OUT/imagine-K/``, then th
 of the selected video (:func:`tadreamer.reconstruct.reconstruct_video`). The backends are
 whatever the run config names (built by :func:`tadreamer.pipeline.mission.stage_imaginer` through
 the backend registry): remote services, local models or the simulator. The observation's frame is
-written as ``OUT/imagine-K/observation.png`` and its odometry pose goes with every generation
-request (``VideoRequest.first_pose``: a model ignores it, the simulator renders from it).
+written as ``OUT/imagine-K/observation.png``; its odometry pose relative to the mission's first
+observation goes with every generation request of a later round (``VideoRequest.first_pose``:
+a model ignores it, the simulator renders from it).
 A simulated backend anywhere labels the imagination ``"sim"``.
 """
 
@@ -58,6 +59,7 @@ class StageImaginer:
         self.config, self.prompts, self.interval_s = config, prompts, interval_s
         self.out, self.camera_hfov, self.simulated = out, camera_hfov, simulated
         self.rounds = 0
+        self._T_first_world: np.ndarray | None = None  # the first observation's pose, inverted
 
     def fresh(self, out: Path | None) -> StageImaginer:
         """The same backends and settings for a new mission, its rounds under ``out``."""
@@ -70,12 +72,18 @@ class StageImaginer:
         if observation.image is None:
             raise ValidationError("the observation has no RGB frame: an imagine round starts from one")
         k, self.rounds = self.rounds, self.rounds + 1
+        T_world_body = np.asarray(observation.T_world_body, dtype=np.float64)
+        if self._T_first_world is None:
+            self._T_first_world = np.linalg.inv(T_world_body)
+        pose = None if k == 0 else (self._T_first_world @ T_world_body).reshape(-1).tolist()
         if self.out is not None:
-            return self._round(self.out / f"imagine-{k}", observation, instruction)
+            return self._round(self.out / f"imagine-{k}", observation, instruction, pose)
         with tempfile.TemporaryDirectory(prefix="tadreamer-imagine-") as tmp:
-            return self._round(Path(tmp), observation, instruction)
+            return self._round(Path(tmp), observation, instruction, pose)
 
-    def _round(self, folder: Path, observation: Sensing, instruction: str) -> Imagination:
+    def _round(
+        self, folder: Path, observation: Sensing, instruction: str, pose: list[float] | None
+    ) -> Imagination:
         from tadreamer.imagine.loop import imagine
         from tadreamer.reconstruct import reconstruct_video
 
@@ -90,7 +98,7 @@ class StageImaginer:
             folder,
             config=self.config,
             prompts=self.prompts,
-            first_pose=np.asarray(observation.T_world_body, dtype=np.float64).reshape(-1).tolist(),
+            first_pose=pose,
         )
         rec = reconstruct_video(
             result.video_path, self.recon, timeline=result.timeline, interval_s=self.interval_s

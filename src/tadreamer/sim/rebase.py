@@ -34,10 +34,11 @@ MIN_REST_M = 0.05
 
 
 def rebase_scenario(
-    scenario: Scenario, T_world_body: FloatArray, mode: Mode = Mode.GROUND, scene: Scene | None = None
+    scenario: Scenario, T_world_body: FloatArray, mode: Mode | None = None, scene: Scene | None = None
 ) -> Scenario:
     """``scenario`` from the level body pose of ``T_world_body`` (``world``; its yaw is kept,
-    roll and pitch dropped as the sim's bodies are level), the robot in ``mode``, in ``scene``
+    roll and pitch dropped as the sim's bodies are level), the robot in ``mode`` (None: the
+    route's mode where the robot is), in ``scene``
     (default: the scenario's). ValidationError when less than :data:`MIN_REST_M` of route is left."""
     T = as_transform(T_world_body, "T_world_body")
     p, yaw = np.asarray(T[:3, 3], dtype=np.float64), yaw_from_rotation(T[:3, :3])
@@ -45,7 +46,7 @@ def rebase_scenario(
     same = (
         float(np.linalg.norm(p - T0[:3, 3])) < SAME_M
         and abs(wrap_angle(yaw - yaw_from_rotation(T0[:3, :3]))) < SAME_RAD
-        and mode is scenario.route[0].mode
+        and mode in (None, scenario.route[0].mode)
     )
     world = scene if scene is not None else scenario.scene
     if same:
@@ -58,7 +59,7 @@ def rebase_scenario(
     )
 
 
-def _rest_of_route(route: Waypoints, p: FloatArray, yaw: float, mode: Mode) -> Waypoints:
+def _rest_of_route(route: Waypoints, p: FloatArray, yaw: float, mode: Mode | None) -> Waypoints:
     """``p`` then the samples of ``route`` after its point nearest to ``p`` (a projection on its
     polyline), on a clip of the route's own duration at constant speed."""
     P = route.positions
@@ -75,6 +76,8 @@ def _rest_of_route(route: Waypoints, p: FloatArray, yaw: float, mode: Mode) -> W
             f"the robot at {np.round(p, 2).tolist()} is at the end of the scenario's route: "
             "nothing is left to imagine"
         )
+    if mode is None:
+        mode = route.modes[k] if u[k] < 0.5 else route.modes[k + 1]
     positions = np.vstack([p, P[after]])
     seg = np.linalg.norm(np.diff(positions, axis=0), axis=1)
     keep = np.concatenate([[True], seg > 1e-6])

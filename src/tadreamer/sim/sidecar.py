@@ -15,8 +15,9 @@ video's SHA-256 so a replaced or re-encoded video is detected::
               "distortion": "default" | {DistortionConfig fields}, "config": {ImaginationConfig fields},
               "start_pose": [16 values]}}   # only when rendered from a pose other than the start
 
-A ``start_pose`` (T_world_body, row-major) renders the candidate from there: the rest of the
-scenario's true route from that pose (:func:`tadreamer.sim.rebase.rebase_scenario`).
+A ``start_pose`` (T_start_body, row-major: the body pose relative to the scenario's start pose)
+renders the candidate from there: the rest of the scenario's true route from that pose
+(:func:`tadreamer.sim.rebase.rebase_scenario`).
 """
 
 from __future__ import annotations
@@ -64,9 +65,9 @@ class CandidateSpec:
     ``failures``: ``(kind, onset_s | None)`` pairs as given (None: the kind's default onset);
     ``distortion``: a preset name (:data:`~tadreamer.sim.distortion.DISTORTION_PRESETS`) or a
     :class:`~tadreamer.sim.distortion.DistortionConfig` to draw the realisation from (seeded by
-    ``seed``); ``config``: the clip settings; ``start_pose``: the body pose (16 values,
-    row-major T_world_body) to render from, None for the scenario's start. ``source`` is always
-    ``"sim"``.
+    ``seed``); ``config``: the clip settings; ``start_pose``: the body pose to render from
+    relative to the scenario's start (16 values, row-major T_start_body), None for the start.
+    ``source`` is always ``"sim"``.
     """
 
     scenario: str
@@ -103,7 +104,8 @@ class CandidateSpec:
         scenario = get_scenario(self.scenario)
         if self.start_pose is None:
             return scenario
-        return rebase_scenario(scenario, np.asarray(self.start_pose).reshape(4, 4))
+        T_start_body = np.asarray(self.start_pose, dtype=np.float64).reshape(4, 4)
+        return rebase_scenario(scenario, scenario.T_world_start @ T_start_body)
 
     @property
     def distortion_config(self) -> DistortionConfig:

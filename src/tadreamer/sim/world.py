@@ -343,8 +343,9 @@ class SimImaginer:
 
     Each round renders from the robot's current pose (:func:`tadreamer.sim.rebase.rebase_scenario`:
     the rest of the true route from there, in the world as it is now): the true pose and scene
-    when ``world`` is given (the frame the robot sees was taken there), else the observation's
-    odometry estimate in the scenario's scene. The first round at the start pose is the
+    when ``world`` is given (the frame the robot sees was taken there), else the odometry's motion
+    since the first observation, put at the scenario's start, in the scenario's scene (a bag's or
+    a robot's odometry frame is not the scenario's world). The first round at the start pose is the
     scenario's own candidate from ``seed``; round k > 0 draws its distortion from
     ``seed + ROUND_SEED_STEP · k`` (a new video, not the same one again)."""
 
@@ -363,6 +364,7 @@ class SimImaginer:
         self.camera = camera or CameraConfig(96, 72, 80.0)
         self.world = world
         self.rounds = 0
+        self._T_first_world: FloatArray | None = None  # the first observation's pose, inverted
 
     def imagine(self, observation: Sensing, instruction: str) -> Imagination:
         from tadreamer.sim.distortion import distortion_preset
@@ -373,7 +375,10 @@ class SimImaginer:
             pose = body_pose(self.world.true_position, self.world.true_yaw)
             scenario = rebase_scenario(self.scenario, pose, observation.state.mode, self.world.scene)
         else:
-            scenario = rebase_scenario(self.scenario, observation.T_world_body, observation.state.mode)
+            if self._T_first_world is None:
+                self._T_first_world = invert_transform(observation.T_world_body)
+            pose = self.scenario.T_world_start @ self._T_first_world @ observation.T_world_body
+            scenario = rebase_scenario(self.scenario, pose, observation.state.mode)
         seed = self.seed + self.ROUND_SEED_STEP * self.rounds
         self.rounds += 1
         candidate = simulate_candidate(  # the route untied, as the pipeline's sim video (its note)

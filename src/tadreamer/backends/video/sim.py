@@ -6,8 +6,9 @@ Each request renders one candidate of a built-in scenario (:mod:`tadreamer.sim.s
 everything needed to re-create the candidate (for the sim reconstruction backend) and its
 ground-truth failures (for the sim judge). The first frame's pixels are not used: the simulator
 renders its scenario's own view, from the scenario's start, or from the request's ``first_pose``
-when it has one (a mission re-imagining mid-route: the rest of the true route from there, in
-the scenario's static scene; the sidecar records the pose).
+when it has one (a mission re-imagining mid-route: that pose relative to the mission's first
+frame, put at the scenario's start; the rest of the true route from there, in the scenario's
+static scene; the sidecar records the pose).
 
 **Failure model (a simulation of prompt adherence, not a measurement).** A candidate gets at
 most one injected failure. Under the default prompts it fails with probability ``1 - usable``,
