@@ -33,3 +33,24 @@ def test_one_iteration_writes_the_run_folder(tmp_path):
     assert json.loads((run / "mission" / "truth.json").read_text())["source"] == "sim"
     again = CliRunner().invoke(app, ["mission", "--config", str(cfg), "-q"])
     assert again.exit_code == 1 and "--force" in again.output  # nothing is replaced without --force
+
+
+def test_the_imagine_backends_of_the_run_config_imagine_for_the_loop(tmp_path):
+    cfg = tmp_path / "run.toml"
+    mission = '[run]\nout = "run"\n[mission]\nmax_iterations = 1\n[mission.sim]\nscenario = "notice"\n'
+    cfg.write_text(mission + '[imagine.video]\nbackend = "nope"\n')
+    bad = CliRunner().invoke(app, ["mission", "--config", str(cfg), "-q"])
+    assert bad.exit_code != 0 and "imagine.video.backend: unknown video backend 'nope'" in bad.output
+    assert "Traceback" not in bad.output and not (tmp_path / "run").exists()
+    cfg.write_text(
+        mission + '[imagine]\ncandidates = 1\n[imagine.video]\nbackend = "sim"\n'
+        '[imagine.sim]\nwidth = 48\nheight = 36\nfps = 4\n[reconstruct]\nbackend = "sim"\n'
+    )
+    result = CliRunner().invoke(app, ["mission", "--config", str(cfg)])
+    assert result.exit_code == 1 and "Traceback" not in result.output, result.output
+    assert "imagining through the config's [imagine] backends (simulated)" in result.output
+    first = tmp_path / "run" / "mission" / "imagine-0"
+    assert (first / "observation.png").is_file() and (first / "modes.json").is_file()
+    summary = json.loads((tmp_path / "run" / "mission" / "summary.json").read_text())
+    assert summary["imagination_source"] == "sim" and summary["videos"] == 1
+    assert summary["reimagination"]["max"] == 2
