@@ -63,13 +63,14 @@ def warm_cold(run: Path) -> dict[str, float]:
     from tadreamer.planning import build_map, plan
     from tadreamer.reconstruct import fuse_reconstruction, reconstruction_waypoints
     from tadreamer.sim.scenarios import get_scenario
-    from tadreamer.sim.world import SimImaginer, dynamic_variant, split_variant
+    from tadreamer.sim.world import SimImaginer, SimWorld, dynamic_variant, split_variant
     from tadreamer.types import PointCloud, Waypoints
 
     summary = json.loads((run / "mission" / "summary.json").read_text())
     base, variant = split_variant(summary["scenario"])
     sc = dynamic_variant(variant)[0] if variant else get_scenario(base)
-    imagination = SimImaginer(sc, int(summary["seed"])).imagine(None, sc.instruction)  # type: ignore[arg-type]
+    start = SimWorld(sc, int(summary["seed"]))  # the mission's first imagination, from its start
+    imagination = SimImaginer(sc, int(summary["seed"]), world=start).imagine(start.observe(), sc.instruction)
     recon = imagination.reconstruction
     fused = fuse_reconstruction(recon, stride=2)
     route_start = reconstruction_waypoints(recon, imagination.timeline)
