@@ -396,6 +396,9 @@ def run_mission(
         if why is not None and spend.left == 0:
             if no_plan is not None:
                 no_plan = f"{no_plan}; {spend.exhausted()}"
+            elif spend.count and previous is not None and previous.must_not_use:
+                # a re-imagined route whose own calibration is voided is not flown on it
+                no_plan = f"the re-imagined route's calibration is voided ({voided}); {spend.exhausted()}"
             else:
                 notes.append(f"{why}; {spend.exhausted()}")
         elif why is not None:
