@@ -168,3 +168,19 @@ def test_a_file_without_imagine_backends_keeps_the_sim_imaginer_and_a_bad_one_na
     blind = type(seen)(seen.stamp, seen.cloud, seen.T_world_body, seen.T_body_sensor, seen.state)
     with pytest.raises(ValidationError, match="no RGB frame"):
         imaginer.imagine(blind, "go")
+
+
+def test_the_ros_node_builds_its_imaginer_with_the_same_factory(tmp_path):
+    from tadreamer.cli.ros import _imaginers
+    from tadreamer.mission.imagine_stage import StageImaginer
+
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('[mission]\n[mission.sim]\nscenario = "notice"\n')
+    imaginer_for, robot, label = _imaginers(cfg, "notice", 0)
+    assert isinstance(imaginer_for(None), SimImaginer) and "sim imaginer" in label
+    cfg.write_text('[mission]\n[imagine.video]\nbackend = "sim"\n[reconstruct]\nbackend = "sim"\n')
+    imaginer_for, robot, label = _imaginers(cfg, "notice", 0)
+    first, second = imaginer_for(tmp_path / "m1"), imaginer_for(tmp_path / "m2")
+    assert isinstance(first, StageImaginer) and first.simulated and first.out == tmp_path / "m1"
+    assert second is not first and second.video is first.video  # a fresh count, the same backends
+    assert label == "the config's [imagine] backends (simulated)" and robot.radius == pytest.approx(0.2)
