@@ -138,27 +138,34 @@ def replay_flags(bag: Path | None, **values: Any) -> ReplayFlags | None:
 
 @dataclass(frozen=True)
 class ReplayImagination:
-    """What a replay imagines with: a fresh imaginer per mission, the robot model, the instruction
-    used when none is given, and what to call it in the output."""
+    """What a replay imagines with: a fresh imaginer per mission (given the folder its imagine
+    rounds go to), the robot model, the instruction used when none is given, and what to call it
+    in the output."""
 
-    imaginer: Callable[[], Any]
+    imaginer: Callable[[Path], Any]
     robot: Any
     instruction: str
     label: str
 
 
-def replay_imagination(spec: Any) -> ReplayImagination:
-    """The imagination of a replay. Today the sim backends, as `tadreamer ros` has them: the
-    ``SimImaginer`` of ``[mission.sim]`` scenario and seed (``"source": "sim"``) and that
-    scenario's robot; the run config's ``[imagine]`` backends take its place once the mission
-    builds its imaginer from them (one function to switch)."""
+def replay_imagination(config: Path, spec: Any) -> ReplayImagination:
+    """The imagination of a replay, as `tadreamer mission` and `tadreamer ros` build it: the run
+    config's ``[imagine]`` backends (checked and built now), else the ``SimImaginer`` of the
+    ``[mission.sim]`` scenario and seed (``"source": "sim"``); the robot is that scenario's."""
     from tadreamer.experiments.mission_bench import robot_for
+    from tadreamer.pipeline.mission import stage_imaginer
     from tadreamer.sim.scenarios import get_scenario
     from tadreamer.sim.world import SimImaginer
 
     sc = get_scenario(spec.scenario)
+    stage = stage_imaginer(config, scenario=spec.scenario)
+    if stage is not None:
+        kind = "simulated" if stage.simulated else "models"
+        return ReplayImagination(
+            stage.fresh, robot_for(sc), sc.instruction, f"the config's [imagine] backends ({kind})"
+        )
     return ReplayImagination(
-        lambda: SimImaginer(sc, spec.seed),
+        lambda _folder: SimImaginer(sc, spec.seed),
         robot_for(sc),
         sc.instruction,
         f"sim backends: {spec.scenario}, seed {spec.seed}",
@@ -188,7 +195,7 @@ def replay_mission(
         inputs={"--config": config, "--bag": flags.bag, "--extrinsics": flags.extrinsics},
         force=force,
     )
-    imagination = replay_imagination(spec)
+    imagination = replay_imagination(config, spec)
     instruction = flags.instruction or imagination.instruction
     options = ExtractOptions(
         cloud_topic=flags.cloud_topic,
@@ -227,7 +234,12 @@ def replay_mission(
             steps.advance(1)
 
         result = run_mission(
-            Recorded(), imagination.imaginer(), instruction, imagination.robot, settings, on_iteration=record
+            Recorded(),
+            imagination.imaginer(tmp / "mission"),
+            instruction,
+            imagination.robot,
+            settings,
+            on_iteration=record,
         )
         checks = replay_summary(result, world)
         write_result(
