@@ -9,6 +9,7 @@ import pytest
 
 from tadreamer.sim.raycast import (
     HeightGrid,
+    closest,
     ray_box,
     ray_heightfield,
     ray_horizontal_plane,
@@ -122,3 +123,45 @@ def test_heightgrid_clamps_outside_and_gradient_is_exact():
     assert g.height(np.array([9.0]), np.array([-9.0]))[0] == pytest.approx(1.0)  # clamped to the edge
     gx, gy = g.gradient(np.array([0.3]), np.array([0.6]))
     assert (gx[0], gy[0]) == pytest.approx((1.0, 2.0))
+
+
+def _closest_by_scan(candidates, n):
+    """The reduction as first written: one pass per primitive, keeping strict improvements."""
+    t_best, normal, index = np.full(n, np.inf), np.zeros((n, 3)), np.full(n, -1)
+    for k, (t, nrm) in enumerate(candidates):
+        better = t < t_best
+        t_best = np.where(better, t, t_best)
+        normal[better] = nrm[better]
+        index[better] = k
+    return t_best, normal, index
+
+
+def test_closest_equals_a_scan_keeping_strict_improvements_ties_to_the_first(rng):
+    n = 500
+    candidates = []
+    for _ in range(6):
+        t = np.where(rng.random(n) < 0.4, rng.choice([1.0, 2.0, 3.0], n), np.inf)  # many ties
+        candidates.append((t, rng.normal(size=(n, 3))))
+    hits = closest(candidates, n)
+    t_ref, normal_ref, index_ref = _closest_by_scan(candidates, n)
+    assert np.array_equal(hits.t, t_ref) and np.array_equal(hits.index, index_ref)
+    assert np.array_equal(hits.normal, normal_ref)
+
+
+def test_box_slabs_equal_the_axis_reductions_bit_for_bit(rng):
+    o = rng.uniform(-3, 3, (2000, 3))
+    d = rng.normal(0.0, 0.3, (2000, 3)) - o  # towards the box, mostly
+    d[:200, 0] = 0.0  # axis-parallel rays: 0·inf = NaN inside the slab arithmetic
+    centre, half, yaw = np.array([0.2, -0.1, 0.3]), np.array([0.8, 0.5, 0.4]), 0.4
+    t, _ = ray_box(o, d, centre, half, yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    ol, dl = (o - centre) @ R, d @ R
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / dl
+        t1, t2 = (-half - ol) * inv, (half - ol) * inv
+    near, far = np.fmin(t1, t2).max(axis=1), np.fmax(t1, t2).min(axis=1)
+    hit = (near <= far) & (near > 1e-6)
+    assert hit.sum() > 100
+    assert np.array_equal(np.isfinite(t), hit)
+    assert np.array_equal(t[hit], near[hit])

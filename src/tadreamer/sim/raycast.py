@@ -40,16 +40,18 @@ class RayHits:
 
 
 def closest(candidates: list[tuple[FloatArray, FloatArray]], n: int) -> RayHits:
-    """Reduce per-primitive (t, normal) results to the nearest hit per ray."""
+    """Reduce per-primitive (t, normal) results to the nearest hit per ray (ties: the first)."""
     t_best = np.full(n, np.inf)
-    normal = np.zeros((n, 3))
     index = np.full(n, -1, dtype=np.int64)
-    for k, (t, nrm) in enumerate(candidates):
+    for k, (t, _) in enumerate(candidates):
         better = t < t_best
-        if np.any(better):
-            t_best = np.where(better, t, t_best)
-            normal[better] = nrm[better]
-            index[better] = k
+        t_best = np.where(better, t, t_best)
+        index[better] = k
+    normal = np.zeros((n, 3))  # the winner's normal, copied once per primitive
+    for k, (_, nrm) in enumerate(candidates):
+        rows = np.nonzero(index == k)[0]
+        if len(rows):
+            normal[rows] = nrm[rows]
     return RayHits(t_best, normal, index)
 
 
@@ -89,14 +91,16 @@ def _sphere_candidates(o: FloatArray, d: FloatArray, center: FloatArray, radius:
     """Indices of rays whose line passes within ``radius`` of ``center`` ahead of the origin
     (a cheap bound that lets exact tests run on a few rays only)."""
     r2 = radius * radius
-    dd = np.einsum("ij,ij->i", d, d)
     if len(o) and np.all(o == o[0]):  # one camera's rays share an origin: one matrix-vector product
         oc = center - o[0]
         oc2 = float(oc @ oc)
         if oc2 <= r2:
             return np.arange(len(o))
         along = d @ oc
-        return np.nonzero((along > 0) & (along * along >= (oc2 - r2) * dd))[0]
+        ahead = np.nonzero(along > 0)[0]  # the rest cannot pass: |d|² only for these
+        a, da = along[ahead], d[ahead]
+        return ahead[a * a >= (oc2 - r2) * np.einsum("ij,ij->i", da, da)]
+    dd = np.einsum("ij,ij->i", d, d)
     oc = center - o
     along = np.einsum("ij,ij->i", oc, d)
     oc2 = np.einsum("ij,ij->i", oc, oc)
@@ -126,8 +130,11 @@ def ray_box(
         t1 = (-half - ol) * inv
         t2 = (half - ol) * inv
     tmin_axis = np.fmin(t1, t2)
-    t_near = tmin_axis.max(axis=1)
-    t_far = np.fmax(t1, t2).min(axis=1)
+    tmax_axis = np.fmax(t1, t2)
+    # Per-axis maxima and minima as element-wise chains: the same values as .max/.min(axis=1)
+    # (NaN propagates alike), without numpy's slow reductions over a length-3 axis.
+    t_near = np.maximum(np.maximum(tmin_axis[:, 0], tmin_axis[:, 1]), tmin_axis[:, 2])
+    t_far = np.minimum(np.minimum(tmax_axis[:, 0], tmax_axis[:, 1]), tmax_axis[:, 2])
     hit = (t_near <= t_far) & (t_near > T_EPS)
     hit_rows = np.nonzero(hit)[0]
     t[rows[hit_rows]] = t_near[hit_rows]

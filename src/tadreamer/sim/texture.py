@@ -25,9 +25,18 @@ _M3 = np.uint64(0x94D049BB133111EB)
 def lattice_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, salt: int = 0) -> FloatArray:
     """Deterministic hash of integer lattice coordinates to [0, 1) (splitmix64 finaliser)."""
     with np.errstate(over="ignore"):
-        h = ix.astype(np.int64).astype(np.uint64) * _M1
-        h ^= iy.astype(np.int64).astype(np.uint64) * _M2 + np.uint64(salt)
-        h ^= iz.astype(np.int64).astype(np.uint64) * _M3
+        return _finalise(
+            ix.astype(np.int64).astype(np.uint64) * _M1,
+            iy.astype(np.int64).astype(np.uint64) * _M2 + np.uint64(salt),
+            iz.astype(np.int64).astype(np.uint64) * _M3,
+        )
+
+
+def _finalise(hx: np.ndarray, hy: np.ndarray, hz: np.ndarray) -> FloatArray:
+    """The hash from its three premultiplied axis terms (uint64, wrapping)."""
+    with np.errstate(over="ignore"):
+        h = hx ^ hy
+        h ^= hz
         h ^= h >> np.uint64(30)
         h *= _M2
         h ^= h >> np.uint64(27)
@@ -37,20 +46,32 @@ def lattice_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, salt: int = 0) 
 
 
 def value_noise(points: FloatArray, cell: float, salt: int = 0) -> FloatArray:
-    """Smooth value noise in [0, 1): trilinear interpolation of lattice hashes (cell in metres)."""
+    """Smooth value noise in [0, 1): trilinear interpolation of lattice hashes (cell in metres).
+
+    Each axis's hash term is computed once for both neighbours (integer arithmetic, exact) and
+    the corner weights in the order ``(wx·wy)·wz``, so the values are those of hashing every
+    corner with :func:`lattice_hash`, bit for bit.
+    """
     g = points / cell
     base = np.floor(g)
     f = g - base
     f = f * f * (3.0 - 2.0 * f)  # smoothstep: no visible lattice creases
-    i = base.astype(np.int64)
+    i = base.astype(np.int64).astype(np.uint64)
+    one = np.uint64(1)
+    with np.errstate(over="ignore"):
+        hx = [i[:, 0] * _M1, (i[:, 0] + one) * _M1]
+        hy = [i[:, 1] * _M2 + np.uint64(salt), (i[:, 1] + one) * _M2 + np.uint64(salt)]
+        hz = [i[:, 2] * _M3, (i[:, 2] + one) * _M3]
+    wx = [1.0 - f[:, 0], f[:, 0]]
+    wy = [1.0 - f[:, 1], f[:, 1]]
+    wz = [1.0 - f[:, 2], f[:, 2]]
     out = np.zeros(len(points))
     for dx in (0, 1):
-        wx = f[:, 0] if dx else 1.0 - f[:, 0]
         for dy in (0, 1):
-            wy = f[:, 1] if dy else 1.0 - f[:, 1]
+            wxy = wx[dx] * wy[dy]
+            hxy = hx[dx] ^ hy[dy]
             for dz in (0, 1):
-                wz = f[:, 2] if dz else 1.0 - f[:, 2]
-                out += wx * wy * wz * lattice_hash(i[:, 0] + dx, i[:, 1] + dy, i[:, 2] + dz, salt)
+                out += wxy * wz[dz] * _finalise(hxy, np.uint64(0), hz[dz])
     return out
 
 

@@ -24,7 +24,6 @@ from the request's seed (and the scenario's name): the same request gives the sa
 
 from __future__ import annotations
 
-import asyncio
 import re
 import zlib
 from collections.abc import Mapping
@@ -38,7 +37,8 @@ from tadreamer.errors import ConfigError, ValidationError
 from tadreamer.imagine.protocols import Usage, VideoRequest, VideoResult
 from tadreamer.sim.imagination import Failure, ImaginationConfig
 from tadreamer.sim.scenarios import get_scenario, list_scenarios
-from tadreamer.sim.sidecar import CandidateSpec, render_candidate
+from tadreamer.sim.sidecar import CandidateSpec
+from tadreamer.sim.workers import render_candidate_in_worker
 
 __all__ = [
     "ADHERENCE",
@@ -115,7 +115,8 @@ class SimVideoGenerator:
 
     ``scenario``: a built-in scenario name. ``config``: clip settings (camera size, fps; its
     duration must match the requests'). ``rates``: the failure model (default: :data:`TABLE_I`
-    for the scenario). Renders run in a worker thread so a round's candidates overlap.
+    for the scenario). Renders run in worker processes (:mod:`tadreamer.sim.workers`) so a round's
+    candidates overlap.
     """
 
     name = "sim"
@@ -182,7 +183,7 @@ class SimVideoGenerator:
 
     async def generate(self, request: VideoRequest, out: Path, state: Path) -> VideoResult:
         spec = self.spec_for(request)
-        await asyncio.to_thread(render_candidate, spec, Path(out))
+        await render_candidate_in_worker(spec, Path(out))
         return VideoResult(
             path=Path(out),
             seed=request.seed,
