@@ -54,7 +54,8 @@ def test_mission_structure(result):
     assert np.all(np.diff(traj.t) > 0) and traj.t[0] == 0.0
     d = result.to_dict()
     assert set(d) == {"robot", "samples", "metrics"}
-    assert set(d["samples"][0]) == {"t", "position", "velocity", "acceleration", "yaw", "mode", "event"}
+    contract = {"t", "position", "velocity", "acceleration", "yaw", "mode", "event"}
+    assert set(d["samples"][0]) == contract | {"unobserved"}  # + the planner's per-sample flag
     assert d["robot"]["radius"] == 0.3 and d["robot"]["ride_height"] == 0.2
 
 

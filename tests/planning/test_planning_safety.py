@@ -129,6 +129,18 @@ def test_the_result_says_how_much_runs_through_unobserved_space():
     assert any(w.startswith("segment 1 (air") and "no sensor ray observed" in w for w in result.warnings)
 
 
+def test_each_sample_says_whether_it_lies_in_unobserved_space_as_the_metric_counts():
+    result = run_start_frame("notice", StandInImagination()).result
+    flags = result.unobserved
+    assert flags is not None and flags.shape == (len(result.trajectory),) and 0 < flags.sum() < len(flags)
+    steps = np.linalg.norm(np.diff(result.trajectory.position, axis=0), axis=1)
+    assert float(np.sum(steps[flags[:-1]])) == pytest.approx(result.metrics.unobserved_length_m, rel=1e-12)
+    air = np.array([m is Mode.AIR for m in result.trajectory.modes])
+    assert flags[air].any() and not flags[0]  # the landing behind the cabinets; the measured start
+    samples = result.to_dict()["samples"]
+    assert [s["unobserved"] for s in samples] == [bool(v) for v in flags]  # the file's per-sample flag
+
+
 def _two_levels(ramp_slope_deg: float) -> PointCloud:
     """A 12 × 8 m lower floor inclined at 15° (rollable, too steep to land on) and a flat
     terrace 0.3 m up at x >= 7, joined to the floor at its far end (y > 7) by a ramp."""

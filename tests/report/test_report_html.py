@@ -168,3 +168,14 @@ def test_the_3d_view_draws_and_rotates_in_chromium(finished_run, browser):
     assert driver.execute_script("return window.tadreamerViewer.state.pitch") > 1.5
     errors = [e for e in driver.get_log("browser") if e.get("level") in ("SEVERE", "ERROR")]
     assert not errors, errors
+
+
+def test_the_3d_view_bands_the_samples_the_trajectory_file_marks_unobserved(finished_run):
+    html = (finished_run / "report.html").read_text(encoding="utf-8")
+    data = json.loads(html.split("id='td3d-data'>", 1)[1].split("</script>", 1)[0])
+    samples = json.loads((finished_run / "plan" / "trajectory.json").read_text())["samples"]
+    flags = [bool(s["unobserved"]) for s in samples[:-1]]
+    assert any(flags)  # notice: the landing behind the cabinets passes space no sensor ray crossed
+    (path,) = [layer for layer in data["layers"] if layer["kind"] == "path"]
+    assert path["band"] == flags and "pink band: unobserved" in path["name"]
+    assert "a pink band under it where it runs through unobserved space" in html

@@ -178,3 +178,35 @@ def test_cli_plot_calibration_names_a_broken_calibration_file(tmp_path):
     assert result.exit_code == 1
     assert "cal.json: calibration data lacks the key 'stage1'" in result.output
     assert not (tmp_path / "cal.png").exists()
+
+
+def test_the_report_views_band_the_unobserved_part_and_dash_the_imagined_one_distinctly():
+    from tadreamer.report.figures import UNOBSERVED_COLOUR, trajectory_views_figure
+
+    traj = _hop_trajectory()
+    air = np.array([m is Mode.AIR for m in traj.modes])
+    unobserved = air.copy()
+    imagined = np.zeros(len(air), dtype=bool)
+    imagined[150:] = True
+    fig = trajectory_views_figure(traj, None, None, imagined=imagined, unobserved=unobserved)
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "in unobserved space" in labels and "over imagined geometry only" in labels
+    for ax in fig.axes:
+        bands = [ln for ln in ax.get_lines() if ln.get_color() == UNOBSERVED_COLOUR]
+        dashes = [ln for ln in ax.get_lines() if ln.get_linestyle() not in ("-", "None")]
+        assert len(bands) == 1 and bands[0].get_linewidth() > 4 and len(bands[0].get_xdata()) == air.sum() + 1
+        assert len(dashes) == 1 and len(dashes[0].get_xdata()) == 51
+    plain = trajectory_views_figure(traj, None, None)
+    assert "in unobserved space" not in [t.get_text() for t in plain.legends[0].get_texts()]
+
+
+def test_the_3d_view_carries_the_unobserved_band_only_where_there_is_one():
+    from tadreamer.report.viewer import Layer, viewer_html
+
+    path = np.column_stack([np.arange(5.0), np.zeros(5), np.zeros(5)])
+    banded = [False, True, True, False]
+    html = viewer_html([Layer("path", path, kind="path", banded=banded, band_color="#e377c2")])
+    data = json.loads(html.split("id='td3d-data'>", 1)[1].split("</script>", 1)[0])
+    assert data["layers"][0]["band"] == banded and data["layers"][0]["bandColor"] == "#e377c2"
+    none = viewer_html([Layer("path", path, kind="path", banded=[False] * 4)])
+    assert '"band"' not in none

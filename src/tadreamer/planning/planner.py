@@ -46,7 +46,10 @@ class PlanResult:
     timed ``pieces``, the prepared ``waypoints`` and the ``warnings`` (all in ``world``). With
     ``modes="repair"``, ``repairs`` lists every change to the mode labels; ``imagined`` (N,)
     marks the samples resting on imagined geometry when the map has some (else None); ``legs``
-    says per mode segment how much runs through unobserved space or over imagined terrain."""
+    says per mode segment how much runs through unobserved space or over imagined terrain;
+    ``unobserved`` (N,) marks the samples in unobserved space (a flying sample in a voxel no
+    sensor ray crossed, a rolling one over ground not measured near it: the samples the metric
+    ``unobserved_length_m`` counts the interval after), or None where not computed."""
 
     trajectory: Trajectory
     metrics: TrajectoryMetrics
@@ -59,6 +62,7 @@ class PlanResult:
     repairs: tuple[ModeRepair, ...] = ()
     imagined: NDArray[np.bool_] | None = None
     legs: tuple[LegProvenance, ...] = ()
+    unobserved: NDArray[np.bool_] | None = None
 
     @property
     def control_points(self) -> tuple[FloatArray, tuple[Mode, ...]]:
@@ -73,13 +77,16 @@ class PlanResult:
     def to_document(self) -> TrajectoryDocument:
         """The trajectory file's content: every robot parameter, the samples, and the metrics
         with the planning times (``planning_time_s``) and ``warnings``; per sample ``imagined``
-        when the map had imagined geometry; ``repairs`` (and the mode policy) when repairing."""
+        when the map had imagined geometry and ``unobserved``; ``repairs`` (and the mode policy)
+        when repairing."""
         metrics = {
             **self.metrics.to_dict(),
             "planning_time_s": dict(self.timing),
             "warnings": list(self.warnings),
         }
         fields = {} if self.imagined is None else {"imagined": [bool(v) for v in self.imagined]}
+        if self.unobserved is not None:
+            fields["unobserved"] = [bool(v) for v in self.unobserved]
         extra: dict[str, Any] = {}
         if self.modes == "repair":
             extra = {"modes": self.modes, "repairs": [r.to_dict() for r in self.repairs]}
@@ -180,6 +187,8 @@ def plan(
         warnings.extend(_provenance_warnings(world, legs, robot))
         warnings.extend(_uncertainty_warnings(waypoints, robot))
         marks = world.imagined_cells(traj.position) if world.has_imagined else None
+        rolling = np.array([m is Mode.GROUND for m in traj.modes], dtype=bool)
+        unseen = world.unobserved(traj.position, rolling)
         timing["metrics_s"] = time.perf_counter() - t2
     timing["plan_s"] = time.perf_counter() - t_start - timing.get("map_s", 0.0)
     timing["total_s"] = time.perf_counter() - t_start
@@ -195,6 +204,7 @@ def plan(
         tuple(repairs),
         marks,
         tuple(legs),
+        unseen,
     )
 
 

@@ -19,6 +19,7 @@ from tadreamer.report.plots import MODE_COLOURS, subsample
 from tadreamer.types import Event, Mode, ModeTimeline, Trajectory, Waypoints
 
 __all__ = [
+    "UNOBSERVED_COLOUR",
     "depth_error_figure",
     "figure_data_uri",
     "png_data_uri",
@@ -27,6 +28,8 @@ __all__ = [
     "trajectory_views_figure",
 ]
 
+#: The band drawn under the parts of a path that lie in unobserved space (plots and 3D view).
+UNOBSERVED_COLOUR = "#e377c2"
 _EVENTS = {Event.TAKEOFF: ("^", "take-off"), Event.LAND: ("v", "landing")}
 
 
@@ -205,13 +208,16 @@ def trajectory_views_figure(
     goal: NDArray[np.float64] | None = None,
     true_goal: NDArray[np.float64] | None = None,
     bounds: NDArray[np.float64] | None = None,
+    unobserved: NDArray[np.bool_] | None = None,
 ) -> Figure:
     """Top (x–y) and side (x–z) views of the trajectory (``world``), coloured by mode, take-offs
     and landings marked, over the measured map and the calibrated waypoints. ``imagined`` (N,)
     marks samples over geometry known only from the imagination (drawn dashed and lighter);
     ``goal`` is the calibrated goal (the last waypoint), ``true_goal`` the simulator's; ``bounds``
-    (M,) m, each waypoint's uncertainty (``uncertainty_m``), drawn as a circle about it. The legend
-    sits below the views, off the data."""
+    (M,) m, each waypoint's uncertainty (``uncertainty_m``), drawn as a circle about it;
+    ``unobserved`` (N,) marks samples in unobserved space (the trajectory file's per-sample flag),
+    drawn as a wide translucent band under the path, so a part can be both. The legend sits below
+    the views, off the data."""
     p = trajectory.position
     fig = Figure(figsize=(12, 5.4))
     top, side = fig.subplots(1, 2, gridspec_kw={"left": 0.06, "right": 0.99, "top": 0.93, "bottom": 0.24})
@@ -219,6 +225,9 @@ def trajectory_views_figure(
         if map_points is not None and len(map_points):
             drawn = subsample(np.asarray(map_points, dtype=np.float64), 30_000, seed=3)
             ax.scatter(drawn[:, a], drawn[:, b], s=0.5, c="0.6", linewidths=0, rasterized=True, zorder=1)
+        for run in _runs(unobserved):  # in unobserved space: a band under the path
+            ax.plot(p[run, a], p[run, b], color=UNOBSERVED_COLOUR, lw=8, alpha=0.35, solid_capstyle="butt",
+                    zorder=2)  # fmt: skip
         ax.add_collection(_mode_lines(p[:, a], p[:, b], trajectory.modes))
         for run in _runs(imagined):  # over imagined geometry only: a dashed line along the path
             ax.plot(p[run, a], p[run, b], color="k", ls=(0, (3, 3)), lw=1.2, zorder=4)
@@ -247,6 +256,8 @@ def trajectory_views_figure(
     handles = [Line2D([], [], color=c, lw=2, label=m.value) for m, c in MODE_COLOURS.items()]
     if imagined is not None and imagined.any():
         handles.append(Line2D([], [], color="k", lw=1.2, ls=(0, (3, 3)), label="over imagined geometry only"))
+    if unobserved is not None and unobserved.any():
+        handles.append(Line2D([], [], color=UNOBSERVED_COLOUR, lw=8, alpha=0.35, label="in unobserved space"))
     handles += [
         Line2D([], [], ls="", marker=m, color="#d62728", label=label) for m, label in _EVENTS.values()
     ]

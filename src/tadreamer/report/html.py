@@ -543,23 +543,27 @@ class _Run:
             waypoints = read_waypoints(self.root / "plan" / "waypoints.json")
             obs = read_observation(self.root / "observation")
             samples = (self._json("plan/trajectory.json") or {}).get("samples", [])
+            n = len(doc.trajectory.position)
             imagined = np.array([bool(x.get("imagined")) for x in samples], dtype=bool)
+            unobserved = np.array([bool(x.get("unobserved")) for x in samples], dtype=bool)
             goal = waypoints.positions[-1] if len(waypoints) else None
             fig = trajectory_views_figure(
                 doc.trajectory,
                 obs.measured_in_world().points,
                 waypoints,
-                imagined=imagined if len(imagined) == len(doc.trajectory.position) else None,
+                imagined=imagined if len(imagined) == n else None,
                 goal=goal,
                 true_goal=self._true_goal(),
                 bounds=self._bounds(len(waypoints)),
+                unobserved=unobserved if len(unobserved) == n else None,
             )
             parts.append(
                 _img(
                     figure_data_uri(fig),
                     "trajectory top and side views by mode",
                     "world frame: ground (green) and air (blue) over the measured map (grey); dashed where "
-                    "the path rests on imagined geometry only; ▲ take-off, ▼ landing, ✕ calibrated goal"
+                    "the path rests on imagined geometry only; a pink band under it where it runs through "
+                    "unobserved space; ▲ take-off, ▼ landing, ✕ calibrated goal"
                     + (", ★ true goal (simulation)" if self._true_goal() is not None else ""),
                 )
             )
@@ -584,6 +588,7 @@ class _Run:
     def view_3d(self) -> str:
         """The measured map, the calibrated imagined cloud and the trajectory by mode, rotatable."""
         from tadreamer.io.observation import read_observation
+        from tadreamer.report.figures import UNOBSERVED_COLOUR
         from tadreamer.report.plots import MODE_COLOURS
         from tadreamer.report.viewer import Layer, viewer_html
         from tadreamer.types import Mode
@@ -617,12 +622,14 @@ class _Run:
             colours = [MODE_COLOURS.get(Mode(m), "#000") if m in ("ground", "air") else "#000" for m in modes]
             layers.append(
                 Layer(
-                    "trajectory (green ground, blue air; dashed: imagined only)",
+                    "trajectory (green ground, blue air; dashed: imagined only; pink band: unobserved)",
                     np.array([x["position"] for x in samples], dtype=float),
                     MODE_COLOURS[Mode.AIR],
                     kind="path",
                     colors=colours[:-1],
                     dashed=[bool(x.get("imagined")) for x in samples[:-1]],
+                    banded=[bool(x.get("unobserved")) for x in samples[:-1]],
+                    band_color=UNOBSERVED_COLOUR,
                 )
             )
         parts.append(viewer_html(layers))

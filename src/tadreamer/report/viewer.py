@@ -26,7 +26,8 @@ MAX_POINTS = 6000
 @dataclass(frozen=True)
 class Layer:
     """One thing drawn: a cloud (``kind="points"``) or a path (``"path"``: consecutive points
-    joined, each segment coloured ``colors[i]``, dashed where ``dashed[i]``)."""
+    joined, each segment coloured ``colors[i]``, dashed where ``dashed[i]``, and laid over a wide
+    translucent band of ``band_color`` where ``banded[i]``)."""
 
     name: str
     points: NDArray[np.float64]
@@ -34,6 +35,8 @@ class Layer:
     kind: str = "points"
     colors: Sequence[str] | None = None
     dashed: Sequence[bool] | None = None
+    banded: Sequence[bool] | None = None
+    band_color: str = "#e377c2"
 
 
 def _rounded(points: NDArray[np.float64], limit: int, seed: int) -> list[list[float]]:
@@ -61,6 +64,9 @@ def viewer_html(layers: Sequence[Layer], element_id: str = "td3d") -> str:
             entry["colors"] = list(layer.colors)
         if layer.dashed is not None:
             entry["dashed"] = [bool(d) for d in layer.dashed]
+        if layer.banded is not None and any(layer.banded):
+            entry["band"] = [bool(b) for b in layer.banded]
+            entry["bandColor"] = layer.band_color
         data_layers.append(entry)
     if not data_layers:
         return "<p class='note'>Nothing to show in 3D.</p>"
@@ -115,6 +121,17 @@ _SCRIPT = """
         ctx.fillStyle = layer.color;
         layer.p.forEach(function (p) { var q = project(p); ctx.fillRect(q[0] - 1, q[1] - 1, 2, 2); });
         return;
+      }
+      if (layer.band) {
+        ctx.lineWidth = 10;
+        ctx.globalAlpha = 0.35;
+        ctx.strokeStyle = layer.bandColor;
+        for (var j = 0; j + 1 < layer.p.length; j++) {
+          if (!layer.band[j]) { continue; }
+          var a0 = project(layer.p[j]), b0 = project(layer.p[j + 1]);
+          ctx.beginPath(); ctx.moveTo(a0[0], a0[1]); ctx.lineTo(b0[0], b0[1]); ctx.stroke();
+        }
+        ctx.globalAlpha = 1.0;
       }
       ctx.lineWidth = 3;
       for (var i = 0; i + 1 < layer.p.length; i++) {
