@@ -253,8 +253,8 @@ for name, command, *expect in [
 # 3. Bad numbers.
 for name, command, flag in [
     ("sim render --seed -1", f"{SIM} --out o --seed -1", "--seed"),
-    ("sim render --frames 0", f"{SIM} --out o --frames 0", "--frames"),
-    ("sim render --frames 100000", f"{SIM} --out o --frames 100000", "--frames"),
+    ("sim render --frame-count 0", f"{SIM} --out o --frame-count 0", "--frame-count"),
+    ("sim render --frame-count 100000", f"{SIM} --out o --frame-count 100000", "--frame-count"),
     ("bench calibration --seed -1", f"{BENCH} --seed -1", "--seed"),
     ("bench calibration --stride 0", f"{BENCH} --stride 0", "--stride"),
     ("bench calibration --width 5", f"{BENCH} --width 5", "--width"),
@@ -348,7 +348,7 @@ for name, command, *expect in [
     ("plan: robot radius -1", f"{PLAN} --robot robot_neg.toml --out t.json", "robot_neg.toml", "radius"),
     ("plan: robot unknown key", f"{PLAN} --robot robot_key.toml --out t.json", "robot_key.toml", "wheels"),
     ("plan: robot TOML syntax", f"{PLAN} --robot robot_syntax.toml --out t.json", "robot_syntax.toml"),
-    ("plan: --modes bogus", f"{PLAN} --modes bogus --out t.json", "--modes", "bogus"),
+    ("plan: --mode-policy bogus", f"{PLAN} --mode-policy bogus --out t.json", "--mode-policy", "bogus"),
     ("plot trajectory: broken JSON", "plot trajectory broken.json --out f.png", "broken.json"),
     ("plot trajectory: NaN map", f"{PLOT_T} --map map_nan.npz --out f.png",
      "map_nan.npz", "--drop-nonfinite"),

@@ -208,7 +208,8 @@ def test_progress_only_on_a_terminal_and_never_with_quiet(monkeypatch: pytest.Mo
 @pytest.mark.slow
 def test_sigterm_leaves_no_temp_folder_and_exits_143(tmp_path: Path) -> None:
     out = tmp_path / "obs"
-    command = [sys.executable, "-m", "tadreamer", "sim", "render", "kfc", "--out", str(out), "--frames", "60"]
+    command = [sys.executable, "-m", "tadreamer", "sim", "render", "kfc", "--out", str(out)]
+    command += ["--frame-count", "60"]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
     deadline = time.monotonic() + 60
     while not list(tmp_path.glob(".obs.tmp-*")) and time.monotonic() < deadline and proc.poll() is None:

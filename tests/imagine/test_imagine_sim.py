@@ -48,6 +48,10 @@ def test_kfc_needs_a_corrective_round_and_gets_the_true_timeline(tmp_path, first
     cand = json.loads((out / "round-1/candidate-1.json").read_text())
     assert "sim judge: read the candidate's ground-truth failure labels" in cand["judge_reply"]
     assert (out / "round-1/candidate-1.sim.json").is_file()
+    # every JSON file the sim backends' run wrote says so (issue 22: modes and selection did not)
+    for path in sorted(out.rglob("*.json")):
+        data = json.loads(path.read_text())
+        assert data.get("source") == "sim" or data.get("simulated") is True, path.name
 
 
 @pytest.mark.parametrize(("scenario", "segments"), [("notice", ((1.5, 5.0),)), ("slope", ())])

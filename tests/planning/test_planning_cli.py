@@ -119,15 +119,17 @@ def test_repair_modes_and_viewpoints_from_the_command_line(tmp_path, wall_world)
         tmp_path / "wps.json", Waypoints.from_arrays("world", np.arange(4), pos, modes=["ground"] * 4)
     )
     out = tmp_path / "traj.json"
-    res = runner.invoke(app, ["plan", *args, "--out", str(out), "--modes", "repair"])
+    res = runner.invoke(app, ["plan", *args, "--out", str(out)])  # repair: the default, as in the pipeline
     assert res.exit_code == 0, res.output
     assert "1 mode repair(s)" in res.output and "warning: mode repair" in res.output
     doc = json.loads(out.read_text())
     assert doc["modes"] == "repair" and doc["repairs"][0]["to"] == "air"
     bad = runner.invoke(app, ["plan", *args, "--out", str(tmp_path / "b.json"), "--viewpoint", "1,2"])
     assert bad.exit_code == 1 and "--viewpoint: expected three finite numbers" in bad.output
-    bad = runner.invoke(app, ["plan", *args, "--out", str(tmp_path / "b.json"), "--modes", "lenient"])
-    assert bad.exit_code == 1 and "--modes must be 'strict' or 'repair'" in bad.output
+    bad = runner.invoke(app, ["plan", *args, "--out", str(tmp_path / "b.json"), "--mode-policy", "lenient"])
+    assert bad.exit_code == 1 and "--mode-policy must be 'strict' or 'repair'" in bad.output
+    strict = runner.invoke(app, ["plan", *args, "--out", str(tmp_path / "s.json"), "--mode-policy", "strict"])
+    assert strict.exit_code == 1 and not (tmp_path / "s.json").exists()  # the blocked ground leg
 
 
 def test_the_notice_start_frame_from_the_command_line(tmp_path):

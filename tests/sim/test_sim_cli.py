@@ -27,7 +27,7 @@ def test_sim_list_shows_all_scenarios():
 def test_sim_render_writes_observation_and_ground_truth(tmp_path):
     out = tmp_path / "obs"
     result = runner.invoke(
-        app, ["sim", "render", "red-box-2", "--out", str(out), "--frames", "2", "--seed", "3"]
+        app, ["sim", "render", "red-box-2", "--out", str(out), "--frame-count", "2", "--seed", "3"]
     )
     assert result.exit_code == 0, result.output
     frames = read_json(out / "frames.json")
@@ -51,6 +51,9 @@ def test_sim_render_writes_observation_and_ground_truth(tmp_path):
     assert (out / "instruction.txt").read_text().startswith("Go to the red box")
     assert read_json(out / "camera.json")["width"] == 320
     assert len(read_json(out / "odometry.json")["samples"]) == 2
+    for path in sorted(out.glob("*.json")):  # every JSON file the simulator wrote is labelled
+        data = read_json(path)
+        assert data.get("source") == "sim", path.name
 
 
 def test_sim_render_refuses_bad_input_with_one_line(tmp_path):

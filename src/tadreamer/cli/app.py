@@ -23,13 +23,32 @@ import tadreamer
 
 _display_type_rich = typer.core.TyperOption.display_type_rich
 
+#: One placeholder style in every --help: upper-case words (``FILE``, ``DIR``, ``N``, given as
+#: metavars), and for an option without one the click-style name of its type instead of typer's
+#: ``<path>``/``<str>``; choices stay as their values (``strict|repair``).
+_PLACEHOLDERS = {"path": "PATH", "str": "TEXT", "float": "FLOAT", "int": "INTEGER"}
+
+
+def _placeholder(shown: str | None) -> str | None:
+    if shown is None or not (shown.startswith("<") and shown.endswith(">")):
+        return shown
+    inner = shown[1:-1]
+    return inner if "|" in inner else _PLACEHOLDERS.get(inner, inner.upper())
+
 
 def _flag_aware_display_type(self: typer.core.TyperOption, ctx: typer.Context) -> str | None:
-    """Typer labels on/off flags ``<bool>`` as if they took a value; show nothing for them."""
-    return None if self.is_flag else _display_type_rich(self, ctx)
+    """Typer labels on/off flags ``<bool>`` as if they took a value; show nothing for them. A
+    value's placeholder is upper case (:data:`_PLACEHOLDERS`)."""
+    return None if self.is_flag else _placeholder(_display_type_rich(self, ctx))
+
+
+def _argument_display_type(self: typer.core.TyperArgument, ctx: typer.Context) -> str | None:
+    """An argument's upper-case name (``SPEC``, ``BAG``) is its placeholder: no ``<path>`` beside it."""
+    return None
 
 
 typer.core.TyperOption.display_type_rich = _flag_aware_display_type  # type: ignore[method-assign]
+typer.core.TyperArgument.display_type_rich = _argument_display_type  # type: ignore[method-assign]
 
 #: Help written to a pipe or a file (no terminal to measure) is this wide, not rich's 80 columns;
 #: ``TERMINAL_WIDTH`` still wins. ``tests/cli/test_cli_help.py`` checks nothing is cut at 80.
@@ -51,6 +70,21 @@ typer.core.TyperCommand.format_help = _piped_width(typer.core.TyperCommand.forma
 typer.core.TyperGroup.format_help = _piped_width(typer.core.TyperGroup.format_help)  # type: ignore[method-assign]
 
 
+#: Flags renamed so that one name has one meaning across commands (issue 22): (command, old flag)
+#: → (new flag, why). The old spellings are not accepted (each meant something else elsewhere);
+#: using one says what it became.
+RENAMED_FLAGS: dict[tuple[str, str], tuple[str, str]] = {
+    ("plan", "--modes"): ("--mode-policy", "`reconstruct --modes` is the mode-timeline file"),
+    ("sim render", "--frames"): ("--frame-count", "`--frames` is a folder of images in `run` and `imagine`"),
+    ("bench calibration", "--camera-hfov"): (
+        "--use-camera-hfov", "`calibrate --camera-hfov` takes the FoV in degrees"
+    ),
+    ("bench calibration", "--no-camera-hfov"): (
+        "--no-use-camera-hfov", "`calibrate --camera-hfov` takes the FoV in degrees"
+    ),
+}
+
+
 def _one_line_usage_error(error: Any) -> None:
     """A usage error (unknown option, bad value, missing argument) as one ``error:`` line on stderr,
     like every other error of the project, with the help command to read; exit code 2 as click's."""
@@ -61,6 +95,13 @@ def _one_line_usage_error(error: Any) -> None:
     ctx = getattr(error, "ctx", None)
     hint = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
     message = " ".join(error.format_message().split())
+    names, c = [], ctx
+    while c is not None and c.parent is not None:  # the subcommand's names, below the program's
+        names.insert(0, c.info_name)
+        c = c.parent
+    renamed = RENAMED_FLAGS.get((" ".join(names), str(getattr(error, "option_name", ""))))
+    if renamed is not None:
+        message = f"{error.option_name} was renamed {renamed[0]} ({renamed[1]})"
     err_console.print(f"[bold red]error:[/bold red] {message.replace('[', chr(92) + '[')}{hint}", markup=True)
 
 

@@ -64,7 +64,7 @@ def calibration_command(
     camera_hfov: Annotated[
         bool,
         typer.Option(
-            "--camera-hfov/--no-camera-hfov",
+            "--use-camera-hfov/--no-use-camera-hfov",
             help="Give calibration the real camera's hfov for κ (else κ from the measured cloud's coverage).",
         ),
     ] = True,

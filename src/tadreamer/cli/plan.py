@@ -141,17 +141,18 @@ def plan_command(
     modes: Annotated[
         str,
         typer.Option(
-            "--modes",
+            "--mode-policy",
             metavar="strict|repair",
-            help="strict: obey the waypoints' modes or fail naming the leg; repair: fly around "
-            "blocked ground legs (and roll needless flights with --prefer-ground).",
+            help="repair (the default, as in the pipeline): fly around blocked ground legs (and roll "
+            "needless flights with --prefer-ground), every change a warning and an entry of the "
+            "trajectory's repairs; strict: obey the waypoints' modes or fail naming the leg.",
         ),
-    ] = "strict",
+    ] = "repair",
     prefer_ground: Annotated[
         bool,
         typer.Option(
             "--prefer-ground",
-            help="Fly only if you must: with --modes repair, a flight whose ground path is free "
+            help="Fly only if you must: with --mode-policy repair, a flight whose ground path is free "
             "rolls when that costs less energy.",
         ),
     ] = False,
@@ -176,7 +177,7 @@ def plan_command(
 
     # 1. Flags and outputs, before any file is read.
     if modes not in ("strict", "repair"):
-        raise ConfigError(f"--modes must be 'strict' or 'repair', but got {modes!r}")
+        raise ConfigError(f"--mode-policy must be 'strict' or 'repair', but got {modes!r}")
     bag_is_folder = bag is not None and bag.suffix != ".bag"
     preflight(
         files={"--out": out, "--csv": csv, "--px4-csv": px4_csv, "--mavlink": mavlink,
@@ -223,7 +224,7 @@ def plan_command(
         markup=False,
         highlight=False,
     )
-    if modes == "repair":
+    if result.repairs:  # each is also a warning below
         console.print(f"{len(result.repairs)} mode repair(s)")
     for warning in result.warnings:
         err_console.print(f"warning: {warning}", markup=False)

@@ -8,6 +8,9 @@
     OUT/round-K/candidate-J.task.json   the video backend's resumable state (a remote task id)
     OUT/selection.json                  {"round", "candidate", "video", "reason"}
     OUT/modes.json                      {"duration_s", "segments": [{"takeoff_s", "land_s"}]}
+
+With a sim backend, candidate-J.json, selection.json and modes.json also start with
+``"source": "sim"`` (prompt.json and imagine.json say ``simulated``).
     OUT/imagine.json                    the run record: status, rounds, fixes, spend, timings, backends
 
 Backends may add files beside a candidate video (the simulator's ``candidate-J.sim.json``).
@@ -113,16 +116,24 @@ def write_prompt(
     )
 
 
-def write_candidate(out: Path, record: CandidateRecord) -> Path:
-    return write_json_atomic(candidate_json(out, record.round, record.candidate), record.to_dict())
+def _labelled(data: dict[str, Any], simulated: bool) -> dict[str, Any]:
+    """``data`` with ``"source": "sim"`` first when a sim backend made or judged it."""
+    return {"source": "sim", **data} if simulated else data
 
 
-def write_selection(out: Path, selection: SelectedVideo) -> Path:
-    return write_json_atomic(out / SELECTION_FILE, selection.to_dict())
+def write_candidate(out: Path, record: CandidateRecord, *, simulated: bool = False) -> Path:
+    path = candidate_json(out, record.round, record.candidate)
+    return write_json_atomic(path, _labelled(record.to_dict(), simulated))
 
 
-def write_modes(out: Path, modes: Modes, duration_s: float) -> Path:
-    return write_json_atomic(out / MODES_FILE, {"duration_s": duration_s, **modes.to_dict()})
+def write_selection(out: Path, selection: SelectedVideo, *, simulated: bool = False) -> Path:
+    return write_json_atomic(out / SELECTION_FILE, _labelled(selection.to_dict(), simulated))
+
+
+def write_modes(out: Path, modes: Modes, duration_s: float, *, simulated: bool = False) -> Path:
+    """modes.json; ``simulated``: the mode timeline came from a sim VLM (labelled ``"source": "sim"``)."""
+    data = {"duration_s": duration_s, **modes.to_dict()}
+    return write_json_atomic(out / MODES_FILE, _labelled(data, simulated))
 
 
 def write_record(out: Path, record: dict[str, Any]) -> Path:

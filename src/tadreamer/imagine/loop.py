@@ -344,7 +344,7 @@ class _Run:
                 judge_usage=verdict.usage,
                 judge_s=time.perf_counter() - t1,
             )
-        artifacts.write_candidate(self.out, record)
+        artifacts.write_candidate(self.out, record, simulated=self.simulated)
         self.emit("judged", r, j, "valid" if record.valid else "; ".join(record.violations))
         return record
 
@@ -360,7 +360,7 @@ class _Run:
             chosen, reason = valid[reply.value.best], reply.value.reason
         assert chosen.video is not None
         self.selection = SelectedVideo(round_.round, chosen.candidate, chosen.video, reason)
-        artifacts.write_selection(self.out, self.selection)
+        artifacts.write_selection(self.out, self.selection, simulated=self.simulated)
         self.timings["selection_s"] = time.perf_counter() - t0
         self.emit("selected", round_.round, chosen.candidate, reason)
         return chosen
@@ -391,7 +391,7 @@ class _Run:
         self.spend = self.spend.with_vlm(reply.usage)
         self.modes = reply.value
         timeline = reply.value.timeline(duration)
-        artifacts.write_modes(self.out, reply.value, duration)
+        artifacts.write_modes(self.out, reply.value, duration, simulated=self.simulated)
         self.timings["modes_s"] = time.perf_counter() - t0
         self.emit("modes", message=_describe(timeline.segments))
         return ImagineResult(

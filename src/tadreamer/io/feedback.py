@@ -282,8 +282,10 @@ class Reselection:
         }
 
 
-def write_reselection(path: Path, selection: Reselection) -> Path:
-    return write_json_atomic(path, selection.to_dict())
+def write_reselection(path: Path, selection: Reselection, *, simulated: bool = False) -> Path:
+    """The reselection's file; ``simulated``: a sim VLM chose (labelled ``"source": "sim"``)."""
+    data = selection.to_dict()
+    return write_json_atomic(path, {"source": "sim", **data} if simulated else data)
 
 
 def read_reselection(path: Path) -> Reselection:

@@ -217,6 +217,7 @@ def _reselect(
     """The VLM's choice among the pool's remaining valid candidates and its modes, through the
     imagine loop's own requests; replayed from ``feedback/attempt-K/`` when made from the same
     pool, tries and remaining candidates."""
+    from tadreamer.backends.registry import is_simulated
     from tadreamer.imagine import artifacts
     from tadreamer.imagine.requests import request_modes, request_selection
 
@@ -278,6 +279,7 @@ def _reselect(
     assert candidate.video is not None
     modes = asyncio.run(request_modes(vlm, prompts, navigation, candidate.video, duration, imagine))
     folder.mkdir(parents=True, exist_ok=True)
+    simulated = is_simulated("vlm", vlm.name)
     write_reselection(
         selection_file,
         Reselection(
@@ -289,8 +291,9 @@ def _reselect(
             chosen_by,
             ctx.run.relative(pool.folder),
         ),
+        simulated=simulated,
     )
-    artifacts.write_modes(folder, modes.value, duration)
+    artifacts.write_modes(folder, modes.value, duration, simulated=simulated)
     ctx.decide("feedback", "next-candidate", chosen_by, candidate=candidate.name, attempt=number)
     return plan(candidate, chosen_by)
 

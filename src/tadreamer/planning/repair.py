@@ -1,7 +1,7 @@
 """Mode repair: where the calibrated route's mode labels disagree with the measured map.
 
 The modes come from the imagined video, so they can be wrong about the world. With
-``modes="repair"`` (``tadreamer plan --modes repair``; meant as the pipeline's default):
+``modes="repair"`` (``tadreamer plan``'s and the pipeline's default, ``--mode-policy``):
 
 - a **ground leg the map blocks** becomes take-off, flight and landing around the blocked part:
   the robot rolls as far towards the next waypoint as its ground reaches (the take-off point is

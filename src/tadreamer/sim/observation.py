@@ -49,7 +49,7 @@ from tadreamer.io.atomic import write_json_atomic
 from tadreamer.io.observation import ObservationWriter
 from tadreamer.io.odometry import ODOMETRY_FILE, OdometryLog, write_odometry
 from tadreamer.io.tof import TofImage, write_tof
-from tadreamer.io.waypoints import write_waypoints
+from tadreamer.io.waypoints import waypoints_to_dict
 from tadreamer.sim.camera import CameraConfig, body_pose, camera_pose
 from tadreamer.sim.imagination import Imagination
 from tadreamer.sim.odometry import OdometryConfig, simulate_odometry
@@ -156,8 +156,9 @@ def write_observation(
         )  # fmt: skip
         obs.set_instruction(scenario.instruction)
         write_json_atomic(tmp / "scenario.json", {**scenario.to_dict(), "seed": seed})
-        write_waypoints(tmp / "route_world.json", scenario.route)
-        write_waypoints(tmp / "route_start.json", scenario.route_in_start)
+        routes = {"route_world.json": scenario.route, "route_start.json": scenario.route_in_start}
+        for name, route in routes.items():  # the ground truth, labelled like every sim file
+            write_json_atomic(tmp / name, {**waypoints_to_dict(route), "source": "sim"})
         if imagination is not None:
             write_imagination(tmp, imagination, candidate_spec)
         if extra_writer is not None:
