@@ -69,3 +69,16 @@ def test_the_worker_count_comes_from_the_environment_or_the_cpus(monkeypatch):
         monkeypatch.setenv(WORKERS_ENV, bad)
         with pytest.raises(ConfigError, match=f"{WORKERS_ENV} must be a positive integer, but got '{bad}'"):
             render_workers()
+
+
+def test_warm_up_starts_the_pool_only_when_there_are_workers(monkeypatch):
+    from tadreamer.sim import workers
+
+    monkeypatch.setattr(workers, "_pool", None)
+    monkeypatch.setenv(WORKERS_ENV, "1")
+    workers.warm_up()
+    assert workers._pool is None  # one worker: renders stay in this process
+    monkeypatch.setenv(WORKERS_ENV, "2")
+    workers.warm_up()
+    assert workers._pool is not None and workers._pool_size == 2
+    workers._pool.shutdown(wait=True)

@@ -57,12 +57,14 @@ def demo_command(
     from tadreamer.cli.run import execute, print_summary
     from tadreamer.experiments.demo import demo_config, write_demo_observation
     from tadreamer.sim.scenarios import get_scenario
+    from tadreamer.sim.workers import warm_up
 
     name = get_scenario(scenario).name  # unknown names list the valid ones
     target = out if out is not None else Path("runs") / f"demo-{name}"
     resume = (target / "run.json").is_file()
     if resume and not quiet:
         err_console.print(f"{target} holds a demo run: resuming it (unchanged stages are skipped)")
+    warm_up()  # the render workers start while the observation is simulated
     with tempfile.TemporaryDirectory(prefix="tadreamer-demo-") as tmp:
         source = Path(tmp) / "observation"
         write_demo_observation(name, source, seed=seed)

@@ -30,7 +30,7 @@ from pathlib import Path
 from tadreamer.errors import ConfigError, TadreamerError
 from tadreamer.sim.sidecar import CandidateSpec, render_candidate
 
-__all__ = ["MAX_WORKERS", "WORKERS_ENV", "render_candidate_in_worker", "render_workers"]
+__all__ = ["MAX_WORKERS", "WORKERS_ENV", "render_candidate_in_worker", "render_workers", "warm_up"]
 
 #: Environment variable setting the number of render processes (1: none, render in a thread).
 WORKERS_ENV = "TADREAMER_SIM_WORKERS"
@@ -81,6 +81,20 @@ async def render_candidate_in_worker(spec: CandidateSpec, video_path: Path) -> N
             "script without `if __name__ == '__main__':` around its entry point, which every worker "
             f"re-imports; set {WORKERS_ENV}=1 to render in this process)"
         ) from None
+
+
+def warm_up() -> None:
+    """Start the workers now, without waiting for them: their start (the forkserver's imports)
+    then overlaps with the caller's own work before the first round (the demo's observation)."""
+    workers = render_workers()
+    if workers > 1:
+        pool = _get_pool(workers)
+        for _ in range(workers):
+            pool.submit(_ready)
+
+
+def _ready() -> None:
+    """Nothing: a task whose only effect is that a worker exists."""
 
 
 def _render(spec: CandidateSpec, video_path: str) -> None:
