@@ -67,7 +67,9 @@ def test_every_placeholder_in_every_help_is_an_upper_case_word_or_the_choices():
 @pytest.mark.parametrize(("command", "old"), sorted(RENAMED_FLAGS))
 def test_a_renamed_flag_says_what_it_became_in_one_line(command, old):
     new, why = RENAMED_FLAGS[(command, old)]
-    assert new in {f for _, c in LEAVES if _ == command for p in c.params for f in (*p.opts, *p.secondary_opts)}
+    (leaf,) = [c for path, c in LEAVES if path == command]
+    flags = {f for p in leaf.params for f in (*p.opts, *p.secondary_opts)}
+    assert new in flags
     result = runner.invoke(app, [*command.split(), old])
     assert result.exit_code == 2
     lines = result.output.strip().splitlines()

@@ -77,10 +77,12 @@ RENAMED_FLAGS: dict[tuple[str, str], tuple[str, str]] = {
     ("plan", "--modes"): ("--mode-policy", "`reconstruct --modes` is the mode-timeline file"),
     ("sim render", "--frames"): ("--frame-count", "`--frames` is a folder of images in `run` and `imagine`"),
     ("bench calibration", "--camera-hfov"): (
-        "--use-camera-hfov", "`calibrate --camera-hfov` takes the FoV in degrees"
+        "--use-camera-hfov",
+        "`calibrate --camera-hfov` takes the FoV in degrees",
     ),
     ("bench calibration", "--no-camera-hfov"): (
-        "--no-use-camera-hfov", "`calibrate --camera-hfov` takes the FoV in degrees"
+        "--no-use-camera-hfov",
+        "`calibrate --camera-hfov` takes the FoV in degrees",
     ),
 }
 
