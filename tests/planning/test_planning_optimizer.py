@@ -26,7 +26,11 @@ def problem(wall_map):
 
 def test_change_of_variables_keeps_the_gradient_exact(problem, rng):
     x0 = problem.initial()
-    to_x, grad_y = _cholesky_maps(problem.quadratic_hessian(), x0, len(problem.dims))
+    step_x, grad_y = _cholesky_maps(problem.quadratic_hessian(), len(problem.dims))
+
+    def to_x(y):
+        return x0 + step_x(y)
+
     y = rng.normal(scale=0.05, size=x0.shape)
     _, gx = problem.objective(to_x(y))
     gy = grad_y(gx)

@@ -2,7 +2,11 @@
 
 Samples are positions P, velocities V, accelerations A (m, 3) at fixed spline parameters; the
 optimiser chains the gradients back to control points. Penalties are squared hinges so each
-term is C¹; ``eps`` regularises planar quantities near standstill (m/s).
+term is C¹; ``eps`` regularises planar quantities near standstill (m/s). The planar terms
+(curvature, heading rate) divide by powers of the speed, so a trial step that nearly stops a
+sample with some acceleration left made them reach ~1e300: their hinge grows quadratically only
+up to a 100 % excess and linearly beyond (:func:`_huber`), the same cost at and near a feasible
+optimum, bounded growth where the line search probes far away.
 """
 
 from __future__ import annotations
@@ -59,6 +63,12 @@ def clearance_2d_cost(P: FloatArray, band: BandField, safe: float) -> tuple[floa
     return float(np.sum(h * h)), g
 
 
+def _huber(r: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """φ(r) = r² for r ≤ 1, 2r − 1 beyond (r ≥ 0: a relative excess), and φ'(r)."""
+    big = r > 1.0
+    return np.where(big, 2.0 * r - 1.0, r * r), np.where(big, 2.0, 2.0 * r)
+
+
 def _planar(V: FloatArray, A: FloatArray, eps: float) -> tuple[FloatArray, ...]:
     vx, vy, ax, ay = V[:, 0], V[:, 1], A[:, 0], A[:, 1]
     c = vx * ay - vy * ax
@@ -67,35 +77,37 @@ def _planar(V: FloatArray, A: FloatArray, eps: float) -> tuple[FloatArray, ...]:
 
 
 def curvature_cost(V: FloatArray, A: FloatArray, kappa_max: float, eps: float) -> tuple[float, Grad, Grad]:
-    """Σ max(0, κ² − κ_max²)² / κ_max⁴ with the planar curvature κ² = (vₓa_y − v_ya_x)² / (|v|² + ε²)³."""
+    """Σ φ(max(0, κ²/κ_max² − 1)) with the planar curvature κ² = (vₓa_y − v_ya_x)² / (|v|² + ε²)³
+    (φ: :func:`_huber`; below a 100 % excess this is Σ max(0, κ² − κ_max²)² / κ_max⁴)."""
     vx, vy, ax, ay, c, E = _planar(V, A, eps)
     D = E**3
     k2 = c * c / D
-    h = np.maximum(k2 - kappa_max**2, 0.0)
-    w = 2.0 * h / kappa_max**4
+    phi, dphi = _huber(np.maximum(k2 / kappa_max**2 - 1.0, 0.0))
+    w = dphi / kappa_max**2
     gV = np.zeros_like(V)
     gA = np.zeros_like(A)
     gV[:, 0] = w * (2 * c * ay / D - 6 * c * c * vx / (D * E))
     gV[:, 1] = w * (-2 * c * ax / D - 6 * c * c * vy / (D * E))
     gA[:, 0] = w * (-2 * c * vy / D)
     gA[:, 1] = w * (2 * c * vx / D)
-    return float(np.sum(h * h)) / kappa_max**4, gV, gA
+    return float(np.sum(phi)), gV, gA
 
 
 def yaw_rate_cost(V: FloatArray, A: FloatArray, rate_max: float, eps: float) -> tuple[float, Grad, Grad]:
-    """Σ max(0, ω² − ω_max²)² / ω_max⁴, ω = (vₓa_y − v_ya_x) / (|v|² + ε²) the heading rate."""
+    """Σ φ(max(0, ω²/ω_max² − 1)), ω = (vₓa_y − v_ya_x) / (|v|² + ε²) the heading rate (φ as in
+    :func:`curvature_cost`)."""
     vx, vy, ax, ay, c, E = _planar(V, A, eps)
     E2 = E * E
     w2 = c * c / E2
-    h = np.maximum(w2 - rate_max**2, 0.0)
-    w = 2.0 * h / rate_max**4
+    phi, dphi = _huber(np.maximum(w2 / rate_max**2 - 1.0, 0.0))
+    w = dphi / rate_max**2
     gV = np.zeros_like(V)
     gA = np.zeros_like(A)
     gV[:, 0] = w * (2 * c * ay / E2 - 4 * c * c * vx / (E2 * E))
     gV[:, 1] = w * (-2 * c * ax / E2 - 4 * c * c * vy / (E2 * E))
     gA[:, 0] = w * (-2 * c * vy / E2)
     gA[:, 1] = w * (2 * c * vx / E2)
-    return float(np.sum(h * h)) / rate_max**4, gV, gA
+    return float(np.sum(phi)), gV, gA
 
 
 def terrain_cost(P: FloatArray, terrain: TerrainMap, ride_height: float) -> tuple[float, Grad]:

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.linalg import cholesky_banded, solve_banded, solveh_banded
-from scipy.optimize import minimize
-from scipy.sparse import csr_matrix
+from scipy.linalg import cholesky_banded, solveh_banded
+from scipy.linalg.lapack import dtbtrs
+from scipy.sparse import csr_matrix, vstack
 
 from tadreamer.frames import FloatArray
 from tadreamer.planning import costs
@@ -63,6 +63,16 @@ class PieceProblem:
         self._cache.update(
             B0=B0, B1=B1, B2=B2, W=W, D3=jerk_matrix(n, sparse=sparse), B0T=T(B0), B1T=T(B1), B2T=T(B2)
         )
+        # the fused objective: P, V, A in one sparse product, and back in one
+        dt = self.interval
+        Bs, _, _ = basis_matrices(n, u, sparse=True)
+        _, B1s, B2s = basis_matrices(n, u, sparse=True)
+        stacked = vstack([Bs, B1s / dt, B2s / dt**2]).tocsr()
+        D3s = jerk_matrix(n, sparse=True)
+        self._cache.update(
+            m=m, B=stacked, BT=stacked.T.tocsr(), Hs=((D3s.T @ D3s) / dt**5).tocsr(),
+            Ws=None if W is None else basis_matrices(n, self.ref_params, sparse=True)[0],
+        )  # fmt: skip
 
     @property
     def dims(self) -> list[int]:
@@ -153,11 +163,57 @@ class PieceProblem:
         return H.tocsr()
 
     def objective(self, x: FloatArray) -> tuple[float, FloatArray]:
-        """Total cost and its gradient with respect to the free control points (flattened)."""
-        terms = self.terms(self.full(x))
-        f = sum(v[0] for v in terms.values())
-        g = sum(v[1] for v in terms.values())
-        return float(f), np.ascontiguousarray(g[3 : len(g) - 3][:, self.dims]).reshape(-1)
+        """Total cost and its gradient with respect to the free control points (flattened):
+        the sum of :meth:`terms`, computed in one pass (two sparse products for all samples)."""
+        Q = self.full(x)
+        f, G = self.total(Q)
+        return f, np.ascontiguousarray(G[3 : len(G) - 3][:, self.dims]).reshape(-1)
+
+    def total(self, Q: FloatArray) -> tuple[float, FloatArray]:
+        """Σ of :meth:`terms`' costs and their gradient (n, 3), fused."""
+        c = self._cache
+        m = c["m"]
+        wts = self.robot.planner.weights
+        S = c["B"] @ Q
+        P, V, A = S[:m], S[m : 2 * m], S[2 * m :]
+        ground = self.mode is Mode.GROUND
+        lim = self.robot.ground if ground else self.robot.air
+        safe = self.robot.radius + self.robot.planner.safety_margin
+        gS = np.empty_like(S)
+        gP, gV, gA = gS[:m], gS[m : 2 * m], gS[2 * m :]
+        HQ = c["Hs"] @ Q  # smoothness: ∫|jerk|² dt = Σ Qᵀ (D3ᵀD3 / Δt⁵) Q per coordinate
+        f = wts.smoothness * float(np.sum(Q * HQ))
+        G = (2.0 * wts.smoothness) * HQ
+        fv, gv = costs.limit_cost(V, lim.max_speed)
+        fa, ga = costs.limit_cost(A, lim.max_acceleration)
+        f += wts.velocity * fv + wts.acceleration * fa
+        np.multiply(wts.velocity, gv, out=gV)
+        np.multiply(wts.acceleration, ga, out=gA)
+        if ground:
+            fc, gc = costs.clearance_2d_cost(P, self.world.band, safe)
+            np.multiply(wts.clearance, gc, out=gP)
+            f += wts.clearance * fc
+            opts = self.robot.planner
+            eps = 0.25 * opts.moving_speed
+            kappa_max = self.robot.ground.max_curvature * opts.curvature_margin
+            rate_max = self.robot.ground.max_yaw_rate * opts.yaw_rate_margin
+            kc, kv, ka = costs.curvature_cost(V, A, kappa_max, eps)
+            yc, yv, ya = costs.yaw_rate_cost(V, A, rate_max, eps)
+            f += wts.curvature * kc + wts.yaw_rate * yc
+            gV += wts.curvature * kv + wts.yaw_rate * yv
+            gA += wts.curvature * ka + wts.yaw_rate * ya
+        else:
+            fc, gc = costs.clearance_3d_cost(P, self.world.esdf, safe)
+            fh, gh = costs.flight_height_cost(P, self.world.terrain, self.robot.air.min_flight_height)
+            f += wts.clearance * fc + wts.flight_height * fh
+            np.multiply(wts.clearance, gc, out=gP)
+            gP += wts.flight_height * gh
+        G += c["BT"] @ gS
+        if c["Ws"] is not None:
+            wc, wg = costs.waypoint_cost(c["Ws"] @ Q, self.references)
+            f += wts.waypoint * wc
+            G += wts.waypoint * (c["Ws"].T @ wg)
+        return float(f), G
 
 
 def _chain(
@@ -169,7 +225,8 @@ def _chain(
 
 @dataclass(frozen=True)
 class OptimizationResult:
-    """Optimised control points (n, 3), final cost, iterations, whether L-BFGS reported success."""
+    """Optimised control points (n, 3), final cost, iterations, whether the gradient tolerance
+    (or a step below the :data:`SNAP_M` grid) was reached, and why it stopped."""
 
     control_points: FloatArray
     cost: float
@@ -178,18 +235,38 @@ class OptimizationResult:
     message: str
 
 
+#: The most a control point moves in one L-BFGS step, in map cells: the line search never
+#: probes a curve far from the last one (where the penalties are meaningless and huge).
+MAX_STEP_CELLS = 4.0
+#: Every iterate lies on a grid of this step (m, a power of two, so snapping is exact): two
+#: runs whose arithmetic differs in the last bits (another BLAS kernel, numpy's SIMD paths, a
+#: map built on another CPU) round to the same iterate, so the differences cannot grow from one
+#: iteration to the next into another path (they did: the ISPRS UTM plan lasted 182-205 s).
+SNAP_M = 2.0**-12
+#: Armijo's sufficient-decrease constant and the most step halvings per line search.
+ARMIJO = 1e-4
+MAX_BACKTRACKS = 40
+
+
 def optimize_piece(
     problem: PieceProblem,
     stopping: StoppingCriteria | None = None,
     callback: Callback | None = None,
     precondition: bool = True,
 ) -> OptimizationResult:
-    """Minimise the piece's cost with L-BFGS (scipy) from its initial control points.
+    """Minimise the piece's cost with L-BFGS from its initial control points.
 
     Preconditioned: L-BFGS runs on y with x = x₀ + U⁻¹ y, where UᵀU is the exact Hessian of the
     quadratic terms (jerk, waypoints; banded Cholesky). The jerk term alone has a condition
     number growing like n⁶ (its slow, low-frequency modes are what made plain L-BFGS stop
     unconverged); in y it is the identity, so the iterations go to the constraint terms.
+
+    The iteration is this module's own (:func:`_lbfgs`): a step never moves a control point by
+    more than :data:`MAX_STEP_CELLS` map cells, the line search is Armijo backtracking, and the
+    solve stops at the projected-gradient tolerance (or the iteration limit), not at a small
+    relative cost decrease: each decision compares well-separated numbers, so last-bit
+    differences of the BLAS or SIMD kernels do not pick another path (issue 23).
+    ``stopping.relative_cost_tolerance`` is not used.
     """
     stop = stopping or problem.robot.planner.stopping
     if problem.n_free == 0:
@@ -197,62 +274,119 @@ def optimize_piece(
         return OptimizationResult(problem.control_points.copy(), f, 0, True, "no free control points")
     x0 = problem.initial()
     d = len(problem.dims)
-    to_x, grad_y = _identity_map, _identity_map
+    step_x, grad_y = _identity_map, _identity_map
     if precondition and problem.n_free > 1:
-        to_x, grad_y = _cholesky_maps(problem.quadratic_hessian(), x0, d)
-    it = [0]
-
-    def fun(y: FloatArray) -> tuple[float, FloatArray]:
-        f, g = problem.objective(to_x(y))
-        return f, grad_y(g)
-
-    def cb(yk: FloatArray) -> None:
-        it[0] += 1
-        if callback is not None:
-            callback(it[0], problem.objective(to_x(yk))[0])
-
-    y0 = np.zeros_like(x0) if to_x is not _identity_map else x0
-    res = minimize(
-        fun,
-        y0,
-        jac=True,
-        method="L-BFGS-B",
-        callback=cb,
-        options={
-            "maxiter": stop.max_iterations,
-            "gtol": stop.gradient_tolerance,
-            "ftol": stop.relative_cost_tolerance,
-            "maxcor": stop.memory,
-        },
-    )
-    Q = problem.full(to_x(res.x))
+        step_x, grad_y = _cholesky_maps(problem.quadratic_hessian(), d)
+    cap = MAX_STEP_CELLS * problem.world.terrain.grid.resolution
+    x, f, it, converged, message = _lbfgs(problem.objective, x0, step_x, grad_y, stop, cap, callback)
+    Q = problem.full(x)
     if problem.mode is Mode.GROUND:
         Q = fit_terrain_height(Q, problem.interval, problem.world, problem.robot)
-    return OptimizationResult(Q, float(res.fun), int(res.nit), bool(res.success), str(res.message))
+    return OptimizationResult(Q, f, it, converged, message)
+
+
+def _lbfgs(
+    fun: Callable[[FloatArray], tuple[float, FloatArray]],
+    x0: FloatArray,
+    step_x: Callable[[FloatArray], FloatArray],
+    grad_y: Callable[[FloatArray], FloatArray],
+    stop: StoppingCriteria,
+    cap: float,
+    callback: Callback | None,
+) -> tuple[FloatArray, float, int, bool, str]:
+    """L-BFGS in y (x = x₀ + U⁻¹y): ``step_x`` maps a y-step to its x-step (U⁻¹·), ``grad_y`` an
+    x-gradient to y (U⁻ᵀ·). Returns x, f, iterations, converged, message.
+
+    In y the quadratic terms' Hessian is the identity, so the first direction is −∇f with unit
+    step; later ones are the two-loop recursion over the last ``stop.memory`` pairs (a pair with
+    no positive curvature is skipped). Every trial point is x + α·dx with dx = U⁻¹d computed
+    once per iteration (the map is linear), α ≤ 1 capped so no coordinate moves more than
+    ``cap`` m, and halved (or less, by a safeguarded quadratic fit) until Armijo holds; every
+    iterate is snapped to the :data:`SNAP_M` grid.
+    """
+    x = _snap(x0)
+    f, gx = fun(x)
+    g = grad_y(gx)
+    pairs: list[tuple[FloatArray, FloatArray, float]] = []
+    for it in range(stop.max_iterations):
+        if not np.isfinite(f):
+            return x, f, it, False, "non-finite cost"
+        if float(np.max(np.abs(g), initial=0.0)) <= stop.gradient_tolerance:
+            return x, f, it, True, "gradient below tolerance"
+        direction = _two_loop(g, pairs)
+        slope = float(g @ direction)
+        if not slope < 0.0:  # not a descent direction: restart from the gradient
+            pairs.clear()
+            direction, slope = -g, -float(g @ g)
+        dx = step_x(direction)
+        biggest = float(np.max(np.abs(dx)))
+        alpha = min(1.0, cap / biggest) if biggest > 0 else 1.0
+        for _ in range(MAX_BACKTRACKS):
+            x_new = _snap(x + alpha * dx)
+            if np.array_equal(x_new, x):
+                return x, f, it, True, f"step below the {SNAP_M:.2g} m grid"
+            f_new, gx_new = fun(x_new)
+            if np.isfinite(f_new) and f_new <= f + ARMIJO * alpha * slope:
+                break
+            drop = f_new - f - alpha * slope  # > 0: the quadratic fit's curvature term
+            fit = -slope * alpha * alpha / (2.0 * drop) if np.isfinite(drop) and drop > 0 else 0.0
+            alpha = min(max(fit, 0.1 * alpha), 0.5 * alpha)
+        else:
+            return x, f, it, False, "line search found no decrease"
+        g_new = grad_y(gx_new)
+        s, yv = alpha * direction, g_new - g
+        sy = float(s @ yv)
+        if sy > 1e-10 * float(np.linalg.norm(s) * np.linalg.norm(yv)):
+            pairs.append((s, yv, 1.0 / sy))
+            if len(pairs) > stop.memory:
+                pairs.pop(0)
+        x, f, g = x_new, f_new, g_new
+        if callback is not None:
+            callback(it + 1, f)
+    converged = float(np.max(np.abs(g), initial=0.0)) <= stop.gradient_tolerance
+    return x, f, stop.max_iterations, converged, "iteration limit reached"
+
+
+def _snap(x: FloatArray) -> FloatArray:
+    """``x`` on the :data:`SNAP_M` grid (exact: multiplying by a power of two)."""
+    return np.round(x * (1.0 / SNAP_M)) * SNAP_M
+
+
+def _two_loop(g: FloatArray, pairs: list[tuple[FloatArray, FloatArray, float]]) -> FloatArray:
+    """−H·g for the L-BFGS inverse-Hessian estimate H of the stored (s, y, 1/sᵀy) pairs."""
+    q = g.copy()
+    alphas = []
+    for s, y, rho in reversed(pairs):
+        a = rho * float(s @ q)
+        q -= a * y
+        alphas.append(a)
+    if pairs:
+        s, y, _ = pairs[-1]
+        q *= float(s @ y) / float(y @ y)
+    for (s, y, rho), a in zip(pairs, reversed(alphas), strict=True):
+        q += (a - rho * float(y @ q)) * s
+    return -q
 
 
 def _identity_map(v: FloatArray) -> FloatArray:
     return v
 
 
-def _cholesky_maps(H: Any, x0: FloatArray, d: int):
-    """x(y) = x₀ + U⁻¹ y and ∇_y = U⁻ᵀ ∇_x for H = UᵀU (banded, bandwidth 3), per coordinate."""
+def _cholesky_maps(H: Any, d: int):
+    """x-step(y-step) = U⁻¹ y and ∇_y = U⁻ᵀ ∇_x for H = UᵀU (banded, bandwidth 3), per coordinate
+    (LAPACK's triangular banded solve on the Cholesky factor)."""
     n = H.shape[0]
     ab = _upper_bands(H, 3)
     ab[3] += 1e-9 * max(float(ab[3].max()), 1e-12)  # keep it positive definite
     U = cholesky_banded(ab, lower=False)
-    low = np.zeros_like(U)  # Uᵀ in lower banded storage
-    for k in range(4):
-        low[k, : n - k] = U[3 - k, k:]
-    X0 = x0.reshape(n, d)
 
-    def to_x(y: FloatArray) -> FloatArray:
-        return (X0 + solve_banded((0, 3), U, y.reshape(n, d))).reshape(-1)
+    def step_x(y: FloatArray) -> FloatArray:
+        return dtbtrs(U, y.reshape(n, d), uplo="U", trans="N")[0].reshape(-1)
 
     def grad_y(g: FloatArray) -> FloatArray:
-        return solve_banded((3, 0), low, g.reshape(n, d)).reshape(-1)
+        return dtbtrs(U, g.reshape(n, d), uplo="U", trans="T")[0].reshape(-1)
 
-    return to_x, grad_y
+    return step_x, grad_y
 
 
 def fit_terrain_height(
