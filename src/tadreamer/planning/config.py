@@ -122,11 +122,14 @@ class CostWeights:
 
 @dataclass(frozen=True)
 class StoppingCriteria:
-    """When L-BFGS stops (scipy.optimize L-BFGS-B options)."""
+    """When the planner's L-BFGS stops (planning.optimizer): the gradient tolerance or the
+    iteration limit."""
 
     max_iterations: int = _param(50, doc="L-BFGS iterations per optimisation round")
     gradient_tolerance: float = _param(1e-4, doc="projected-gradient max-norm to stop at")
-    relative_cost_tolerance: float = _param(1e-5, doc="(f_k - f_k+1)/max(|f_k|, |f_k+1|, 1)")
+    relative_cost_tolerance: float = _param(
+        1e-5, doc="not used since issue 23 (a relative-decrease stop hinged on the last bit); still read"
+    )
     memory: int = _param(10, doc="L-BFGS history pairs")
 
 
