@@ -37,6 +37,8 @@ TESTS = [
     "tests/pipeline/test_pipeline_run.py::test_a_changed_instruction_reruns_imagine_and_what_its_outputs_change",
 ]
 REL_TOL = 1e-6
+#: Probe workloads that need the shared sample data (``TADREAMER_SHARED_DATA`` or ../shared/data).
+SHARED_WORKLOADS = ("plan-utm", "plan-desert")
 
 
 def _dispatch_targets() -> list[str]:
@@ -143,6 +145,10 @@ def main(argv: list[str] | None = None) -> int:
         base = base or figures
         status = "ok" if not (diffs or failure) else "DIFFERS"
         print(f"{name:22s} {status:8s} {time.monotonic() - t0:6.1f} s  {table[name] or ''}")
+        if name == "baseline":
+            for work in SHARED_WORKLOADS:
+                if work not in figures:
+                    print(f"    {work}: skipped, no shared data (set TADREAMER_SHARED_DATA)")
         for d in diffs:
             print(f"    {d}")
         if failure:

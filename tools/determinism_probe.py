@@ -49,12 +49,37 @@ def plan_box() -> dict[str, Any]:
     return _plan_figures(plan(world.cloud, Waypoints.from_arrays("world", [0, 1], pos)))
 
 
-def plan_utm() -> dict[str, Any] | None:
-    """The shared ISPRS sample in UTM (the mission of test_planning_bounds), when the data is here."""
-    root = Path(
+def shared_data() -> Path:
+    """The shared sample data: ``$TADREAMER_SHARED_DATA``, else ``../shared/data`` beside the checkout."""
+    return Path(
         os.environ.get("TADREAMER_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
     )
-    folder = root / "pcl_isprs_terrain"
+
+
+def plan_desert() -> dict[str, Any] | None:
+    """A winding route over the uneven_planner desert at default settings, when the data is here:
+    both optimisation rounds fail the hard checks and the guide is split at corners, so every
+    decision of the optimiser (iteration limits, checks, split points) shows in the figures."""
+    path = shared_data() / "uneven_planner_terrain" / "desert.pcd"
+    if not path.is_file():
+        return None
+    from tadreamer.experiments.terrain_reference import terrain_routes
+    from tadreamer.io import read_cloud
+    from tadreamer.planning import RobotConfig, build_map, plan
+    from tadreamer.types import Waypoints
+
+    cloud = read_cloud(path, frame="world")
+    robot = RobotConfig()
+    m = build_map(cloud, robot)
+    a, b = terrain_routes(cloud.points, 4, seed=len(cloud))[3]  # 4.2 s, 4 pieces before issue 20
+    xy = np.array([a, b])
+    z = m.terrain.height_at(xy)[0] + robot.ride_height
+    return _plan_figures(plan(m, Waypoints.from_arrays("world", [0, 1], np.column_stack([xy, z])), robot))
+
+
+def plan_utm() -> dict[str, Any] | None:
+    """The shared ISPRS sample in UTM (the mission of test_planning_bounds), when the data is here."""
+    folder = shared_data() / "pcl_isprs_terrain"
     if not folder.is_dir():
         return None
     from scipy.spatial import cKDTree
@@ -99,7 +124,13 @@ def calibrate() -> dict[str, Any]:
     }  # fmt: skip
 
 
-WORKLOADS = {"video": video, "plan-box": plan_box, "plan-utm": plan_utm, "calibrate": calibrate}
+WORKLOADS = {
+    "video": video,
+    "plan-box": plan_box,
+    "plan-utm": plan_utm,
+    "plan-desert": plan_desert,
+    "calibrate": calibrate,
+}
 
 
 def main() -> int:
