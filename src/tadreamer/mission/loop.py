@@ -345,7 +345,7 @@ def run_mission(
             )
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
-        result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd)
+        result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd, command)
         if result is not None:
             whole_route = covered == len(remaining)
         if result is not None and covered < len(remaining):
@@ -450,13 +450,15 @@ def _plan(
     robot: RobotConfig,
     cfg: MissionConfig,
     mode: Mode,
+    warm: Trajectory | None = None,
 ) -> tuple[PlanResult | None, str | None, int]:
     """Plan through ``waypoints`` on the measured map (with its viewpoints and the calibrated
     imagination). When the whole rest of the route cannot be planned yet (it runs beyond what is
     measured), plan to an earlier waypoint of it: the robot goes as far as it can see and replans
     from there (the closed loop only: the open loop plans the whole route or nothing). Returns the
     plan (None, with the first failure's message, when none worked) and how
-    many of the waypoints it covers."""
+    many of the waypoints it covers. ``warm``: the trajectory being executed, the replan's warm
+    start (the planner follows it where it still fits)."""
     n = len(waypoints)
     first_error: str | None = None
     tried: list[str] = []
@@ -471,7 +473,7 @@ def _plan(
                 start=wps[0].position if mode is Mode.GROUND else None,
                 imagined=imagined,
             )
-            return plan(world_map, wps, robot, modes=cfg.modes), first_error, count
+            return plan(world_map, wps, robot, modes=cfg.modes, warm_start=warm), first_error, count
         except TadreamerError as exc:
             first_error = first_error or str(exc)
             tried.append(f"{count - 1} waypoints ahead: {exc}")

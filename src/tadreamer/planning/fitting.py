@@ -28,6 +28,7 @@ from tadreamer.planning.optimizer import PieceProblem, fit_terrain_height, optim
 from tadreamer.planning.profiles import RestToRest, rest_to_rest
 from tadreamer.planning.segments import Piece, PieceKind, guide_path
 from tadreamer.planning.timing import allocate, arc_to_parameter, initial_control_points, limit_ratio
+from tadreamer.planning.warm import warm_guide
 from tadreamer.types import Mode
 
 __all__ = ["DWELL_S", "FitContext", "GuideSpan", "Motion", "PieceFit", "fit_piece", "optimisation_rounds"]
@@ -94,10 +95,16 @@ class GuideSpan:
 
 
 def fit_piece(
-    world: PlanningMap, piece: Piece, robot: RobotConfig, stage: dict[str, float], warnings: list[str]
+    world: PlanningMap,
+    piece: Piece,
+    robot: RobotConfig,
+    stage: dict[str, float],
+    warnings: list[str],
+    warm: FloatArray | None = None,
 ) -> list[PieceFit]:
     """Motions of one piece, in order (more than one where the piece had to stop at a corner);
-    a warning is added when it does."""
+    a warning is added when it does. ``warm`` (M, 3): a previous plan's samples of the piece's
+    mode in the map's frame, the guide where it still fits (:mod:`.warm`), else the search's."""
     if piece.kind is PieceKind.TAKEOFF:
         climb = rest_to_rest(piece.start, piece.end, robot.takeoff.speed, robot.air.max_acceleration)
         return [PieceFit(climb, np.zeros(0), 0)]
@@ -105,7 +112,8 @@ def fit_piece(
         descent = rest_to_rest(piece.start, piece.end, robot.landing.speed, robot.air.max_acceleration)
         return [PieceFit(descent, np.zeros(0), 0)]
     t0 = time.perf_counter()
-    poly, ref_arc = guide_path(world, piece, robot)
+    guide = None if warm is None else warm_guide(world, piece, robot, warm)
+    poly, ref_arc = guide if guide is not None else guide_path(world, piece, robot)
     stage["search_s"] += time.perf_counter() - t0
     span = GuideSpan(poly, ref_arc, np.arange(len(piece.references)))
     if span.length < 1e-3:

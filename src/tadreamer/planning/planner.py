@@ -106,6 +106,7 @@ def plan(
     imagined: PointCloud | None = None,
     modes: str = "strict",
     prefer_ground: bool = False,
+    warm_start: Trajectory | None = None,
 ) -> PlanResult:
     """Plan a collision-free, mode-tagged trajectory through ``waypoints`` on the measured map.
 
@@ -117,7 +118,9 @@ def plan(
     measured cloud has no ground. ``modes``: ``"strict"`` obeys the waypoints' mode labels (or
     fails naming the blocked segment), ``"repair"`` flies around blocked ground legs and, with
     ``prefer_ground`` ("fly only if you must"), rolls flights whose ground path is free and
-    cheaper (see :mod:`tadreamer.planning.repair`). Raises
+    cheaper (see :mod:`tadreamer.planning.repair`). ``warm_start``: the trajectory being
+    replanned (``world``); each piece's guide follows it where it still fits the new map and
+    mission (:mod:`tadreamer.planning.warm`), so a replan starts from a smooth curve. Raises
     :class:`~tadreamer.planning.errors.PlanningInfeasibleError` naming the blocked segment.
     """
     robot = robot or (cloud.robot if isinstance(cloud, PlanningMap) else RobotConfig())
@@ -166,7 +169,8 @@ def plan(
         # 3. every piece's motions
         stage = {"search_s": 0.0, "optimize_s": 0.0, "check_s": 0.0}
         warnings: list[str] = [f"mode repair: {r.reason}" for r in repairs]
-        fits = [fit_piece(world, p, robot, stage, warnings) for p in pieces]
+        warm = _warm_paths(world, warm_start)
+        fits = [fit_piece(world, p, robot, stage, warnings, warm.get(p.mode)) for p in pieces]
         timing.update(stage)
         # 4. timeline and samples
         t1 = time.perf_counter()
@@ -196,6 +200,17 @@ def plan(
         marks,
         tuple(legs),
     )
+
+
+def _warm_paths(world: PlanningMap, traj: Trajectory | None) -> dict[Mode, FloatArray]:
+    """Per mode, the warm-start trajectory's samples of that mode in the map's frame."""
+    if traj is None or len(traj) == 0:
+        return {}
+    if traj.frame is not Frame.WORLD:
+        raise ValidationError(f"warm_start must be in the 'world' frame, but it is in '{traj.frame.value}'")
+    local = world.to_local(traj.position)
+    modes = np.array([m.value for m in traj.modes])
+    return {m: local[modes == m.value] for m in (Mode.GROUND, Mode.AIR) if np.any(modes == m.value)}
 
 
 def _uncertainty_warnings(waypoints: Waypoints, robot: RobotConfig) -> list[str]:
