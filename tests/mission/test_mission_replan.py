@@ -17,7 +17,7 @@ from tadreamer.mission.replan import (
     state_at,
 )
 from tadreamer.planning import plan, robot_config_from_dict
-from tadreamer.types import Mode, PointCloud, Waypoints
+from tadreamer.types import Event, Mode, PointCloud, Trajectory, Waypoints
 
 ROBOT = robot_config_from_dict({"radius": 0.2, "ride_height": 0.25, "body_height": 0.4})
 
@@ -164,3 +164,73 @@ def test_imagined_surfaces_above_what_was_measured_are_dropped_and_fillers_kept(
     # above the measured floor: a phantom; below it, beside the measured area, or where nothing
     # was measured: kept
     assert kept.tolist() == imagined[1:].tolist()
+
+
+def _takeoff_plan():
+    wps = Waypoints.from_arrays(
+        "world",
+        [0, 1, 2, 3, 4],
+        [[0, 0, 0.25], [1.0, 0, 0.25], [1.0, 0, 1.2], [4.0, 0, 1.2], [4.0, 0, 0.25]],
+        modes=[Mode.GROUND, Mode.GROUND, Mode.AIR, Mode.AIR, Mode.GROUND],
+    )
+    return plan(_floor(), wps, ROBOT).trajectory
+
+
+def test_a_decision_at_the_take_off_event_waits_for_the_climb_and_one_in_a_descent_for_touch_down():
+    planned = _takeoff_plan()
+    events = [i for i, e in enumerate(planned.events) if e is not None]
+    i = events[0]
+    # the sampler puts an event between two grid samples, the climb starting at rest after it
+    # (kfc seed 1): the event's sample again, at rest, 2 ms later
+    traj = Trajectory(
+        np.insert(planned.t, i + 1, planned.t[i] + 0.002),
+        np.insert(planned.position, i + 1, planned.position[i], axis=0),
+        np.insert(planned.velocity, i + 1, 0.0, axis=0),
+        np.insert(planned.acceleration, i + 1, 0.0, axis=0),
+        np.insert(planned.yaw, i + 1, planned.yaw[i]),
+        (*planned.modes[: i + 1], planned.modes[i], *planned.modes[i + 1 :]),
+        (*planned.events[: i + 1], None, *planned.events[i + 1 :]),
+    )
+    takeoff, land = float(traj.t[i]), float(traj.t[events[1] + 1])
+    until = decision_time(traj, horizon_m=100.0, horizon_s=takeoff - float(traj.t[0]), settle_s=0.2)
+    p, v, _, _, mode = state_at(traj, until)
+    # at the top of the climb, not at the lift-off point "flying" at the ride height
+    assert mode is Mode.AIR and p[2] > 0.25 + 0.5 and np.linalg.norm(v) < 1e-2
+    zs = traj.position[:, 2]
+    high = np.flatnonzero((traj.t < land) & (zs > 0.7) & (zs < 0.8))
+    mid_descent = float(traj.t[high[-1]])  # half way down to the landing cell
+    assert land - mid_descent > 0.5
+    until = decision_time(traj, horizon_m=100.0, horizon_s=mid_descent - float(traj.t[0]), settle_s=0.2)
+    _, _, _, _, mode = state_at(traj, until)
+    assert until == pytest.approx(land, abs=0.06) and mode is Mode.GROUND
+
+
+def test_a_replan_in_the_air_short_of_the_lift_off_waypoint_adds_no_landing():
+    route = Waypoints.from_arrays(
+        "world",
+        [0, 1, 2, 3, 4, 5],
+        [[0, 0, 0.25], [1.0, 0, 0.25], [2.0, 0, 0.25], [2.5, 0, 1.2], [5.0, 0, 1.2], [6.0, 0, 0.25]],
+        modes=[Mode.GROUND, Mode.GROUND, Mode.GROUND, Mode.AIR, Mode.AIR, Mode.GROUND],
+    )
+    # the robot took off a hair before the route's lift-off waypoint and is in the air there
+    rest, k = remaining_waypoints(route, np.array([1.99, 0.0, 0.25]), Mode.AIR, 0)
+    assert k == 2 and [w.mode for w in rest] == [Mode.AIR, Mode.AIR, Mode.AIR, Mode.GROUND]
+    traj = plan(_floor(), rest, ROBOT).trajectory
+    landings = [e for e in traj.events if e is not None]
+    assert landings == [Event.LAND]  # the route's one landing, at its end, and no take-off
+    rolling, k2 = remaining_waypoints(route, np.array([1.99, 0.0, 0.25]), Mode.GROUND, 0)
+    assert k2 == 1 and rolling[1].mode is Mode.GROUND  # rolling there, the lift-off is still ahead
+
+
+def test_a_ceiling_over_an_unseen_floor_is_not_the_ground_of_a_waypoint():
+    floor = _floor(-2.0, 2.0).points  # the floor seen near the start only
+    xs, ys = np.meshgrid(np.arange(4.0, 8.0, 0.05), np.arange(-1.0, 1.0, 0.05))
+    ceiling = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, 2.8)], axis=1)
+    route = Waypoints.from_arrays(
+        "world", [0, 1], [[1, 0, 0.25], [6.0, 0, 0.3]], modes=[Mode.GROUND, Mode.GROUND]
+    )
+    moved = ground_on_map(route, np.vstack([floor, ceiling]), ride_height=0.25)
+    assert moved.positions[0, 2] == pytest.approx(0.25)
+    assert moved.positions[1, 2] == pytest.approx(0.3)  # not 2.8 + 0.25: its floor is not measured
+    seen = ground_on_map(route, np.vstack([floor, ceiling, _floor(5.0, 7.0, 1.0).points]), 0.25)
+    assert seen.positions[1, 2] == pytest.approx(0.25)  # the floor under it, once measured

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from tadreamer.frames import FloatArray, Frame
-from tadreamer.types import Mode, Trajectory, Waypoint, Waypoints
+from tadreamer.types import Event, Mode, Trajectory, Waypoint, Waypoints
 
 __all__ = [
     "brake",
@@ -36,6 +36,10 @@ __all__ = [
 
 #: Sample spacing (s) of a braking piece, as the planner samples its trajectories.
 SAMPLE_S = 0.05
+#: Map points this far (m) above a ground waypoint are not the ground it stands on (a ceiling,
+#: a canopy): the planner's own ``waypoint_height_tolerance`` by default, as far as a calibrated
+#: height is trusted to be off.
+CEILING_M = 1.0
 
 
 def remaining_waypoints(
@@ -45,7 +49,11 @@ def remaining_waypoints(
     after the last one it has reached; ``progress`` is that index so far (it never goes back).
 
     The robot is on the route's segment (i, i+1) nearest to it from ``progress`` on; it has
-    reached i there, and i+1 when its foot on the segment is at i+1's end.
+    reached i there, and i+1 when its foot on the segment is at i+1's end. A replan continues
+    the mode the robot is in: a flying robot that has reached a ground waypoint has taken off,
+    so the rest of that ground run is behind it (a flying robot a hair short of the route's
+    lift-off waypoint was replanned through it: a landing and a second take-off the route does
+    not have).
     """
     P = route.positions
     n = len(P)
@@ -59,19 +67,36 @@ def remaining_waypoints(
         d = np.linalg.norm(a + u[:, None] * ab - p, axis=1)
         k = int(np.argmin(d))
         reached += k + (1 if u[k] >= 1.0 - 1e-9 else 0)
+    reached = max(reached, _run_start(route.modes, reached, mode) - 1)
     rest = route.items[reached + 1 :] or route.items[-1:]
     head = Waypoint(min(route.items[reached].t, rest[0].t), p, None, mode)
     return Waypoints(Frame.WORLD, (head, *rest)), reached
 
 
+def _run_start(modes: tuple[Mode, ...], reached: int, mode: Mode) -> int:
+    """The first waypoint of the route's flight a flying robot is in, having reached waypoint
+    ``reached`` of a ground run: the next air waypoint (a flying robot has taken off; rolling, it
+    may have rolled past a lift-off point or landed, so nothing is inferred); else ``reached``."""
+    if mode is not Mode.AIR or modes[reached] is Mode.AIR:
+        return reached
+    return next((i for i in range(reached + 1, len(modes)) if modes[i] is Mode.AIR), reached)
+
+
 def ground_on_map(
-    route: Waypoints, points: FloatArray, ride_height: float, radius: float = 0.4, min_points: int = 10
+    route: Waypoints,
+    points: FloatArray,
+    ride_height: float,
+    radius: float = 0.4,
+    min_points: int = 10,
+    above_m: float = CEILING_M,
 ) -> Waypoints:
     """``route`` with each ground waypoint's height set to the measured ground under it plus the
     ride height (the low fifth of the map points within ``radius`` in x-y: the floor, not a box
     beside it); a waypoint with fewer than ``min_points`` map points near it keeps its height, but
     not below the last measured ground before it (red-box-1's calibrated route dipped 0.4 m behind
-    the box, where the floor was not seen yet). A rolling
+    the box, where the floor was not seen yet). Points more than ``above_m`` above the waypoint
+    are not its ground: indoors, where the floor by a wall was hidden behind furniture, the
+    ceiling's returns were all there was, and notice's stop was put 2.8 m up. A rolling
     robot's height is the ground's; the imagined route's is the calibration's, off by the vertical
     scale error (a stop 0.2 m below the floor is "inside an obstacle" to the planner)."""
     ground = np.array([w.mode is Mode.GROUND for w in route.items])
@@ -83,8 +108,10 @@ def ground_on_map(
     z = P[ground, 2].copy()
     last: float | None = None
     for k, idx in enumerate(near):  # one short list per waypoint
-        if len(idx) >= min_points:
-            z[k] = last = float(np.percentile(points[idx, 2], 20)) + ride_height
+        below = points[idx, 2]
+        below = below[below <= z[k] + above_m]
+        if len(below) >= min_points:
+            z[k] = last = float(np.percentile(below, 20)) + ride_height
         elif last is not None:  # beyond what was measured: not below the last measured ground
             z[k] = max(z[k], last)
     P[ground, 2] = z
@@ -107,14 +134,30 @@ def decision_time(traj: Trajectory, horizon_m: float, horizon_s: float, settle_s
 
 
 def _mode_changes(traj: Trajectory) -> list[tuple[float, float]]:
-    """(event time, time the robot is at rest again after it) per take-off and landing."""
+    """(time the vertical motion begins, time the robot is at rest again after it) per take-off
+    and landing: a take-off's rise starts from rest after its event (the first samples of the
+    climb are still at rest: kfc's decision fell there, the robot was "flying" at the lift-off
+    point and the replan landed it on the route's lift-off waypoint and took off again); a
+    landing's descent, before its touch-down, starts from the hover above the landing cell."""
     speed = np.linalg.norm(traj.velocity, axis=1)
+    n = len(speed)
     out = []
     for i in _change_indices(traj):
+        event = traj.events[i]
+        if event is Event.LAND or (event is None and traj.modes[i] is Mode.GROUND):
+            k = i - 1  # back over the (vertical) descent to the hover it started from
+            while k > 0 and speed[k] <= 1e-3 and traj.modes[k] is Mode.AIR:
+                k -= 1  # the touch-down's last, slowest samples
+            while k > 0 and speed[k] > 1e-3 and abs(traj.velocity[k, 2]) >= 0.9 * speed[k]:
+                k -= 1
+            out.append((float(traj.t[k]), float(traj.t[i])))
+            continue
         j = i + 1
-        while j < len(speed) and speed[j] > 1e-3 and traj.modes[j] is traj.modes[i]:
+        while j < n and speed[j] <= 1e-3 and traj.modes[j] is traj.modes[i]:
+            j += 1  # the rest before the climb
+        while j < n and speed[j] > 1e-3 and traj.modes[j] is traj.modes[i]:
             j += 1
-        out.append((float(traj.t[i]), float(traj.t[min(j, len(speed) - 1)])))
+        out.append((float(traj.t[i]), float(traj.t[min(j, n - 1)])))
     return out
 
 
