@@ -10,7 +10,9 @@ Steps of :func:`run_mission`:
    ahead of the robot, plan from the commanded state on the map (the calibrated imagination fills
    in where nothing was measured) and join the plan to the executing trajectory
    (it brakes to rest on the path it is executing, :func:`~tadreamer.mission.replan.brake`, and
-   the plan starts from there).
+   the plan starts from there). When nothing can be planned, the robot first turns in place
+   toward the route ahead (:mod:`tadreamer.mission.look`, once per waypoint reached) and plans
+   again on what it then sees.
 2. Execute to the next decision point (a horizon in distance or time, off any mode change),
    observing every ``check_s``: each new frame grows the map, and a return inside the robot's body
    on the plan ahead ends the step at once.
@@ -37,6 +39,7 @@ from tadreamer.calibration import Calibration, CalibrationOptions
 from tadreamer.errors import TadreamerError, ValidationError
 from tadreamer.frames import FloatArray, Frame, invert_transform, transform_points
 from tadreamer.mission.config import MissionConfig
+from tadreamer.mission.look import look_target, look_toward
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
 from tadreamer.mission.recalibrate import Recalibration, recalibrate
 from tadreamer.mission.replan import (
@@ -288,6 +291,7 @@ def run_mission(
     map_s = 0.0  # wall time of the map updates since the last iteration
     last_end: FloatArray | None = None  # where the last command that was run to its end ended
     whole_route = False  # whether the command being executed plans the whole rest of the route
+    looked: set[int] = set()  # the route progress at which the robot turned to look (once each)
     while True:
         t_iter = time.perf_counter()
         t_begin = float(state.t)
@@ -366,6 +370,13 @@ def run_mission(
             notes.append(f"replan failed ({error}); the executing plan is kept")
         else:
             no_plan = error or "planning failed"
+        if no_plan is not None and cfg.loop == "closed":  # turn to see the route ahead, then replan
+            look = _look(remaining, p_cmd, mode_cmd, state, stopping, robot, progress, looked)
+            if look is not None:
+                notes.append(f"no plan ({no_plan}); turned in place toward the route ahead to see it")
+                command = look if stopping is None else join(stopping, look)
+                braking = 0.0 if stopping is None else float(stopping.t[-1])
+                done_on_command, whole_route, no_plan = 0.0, False, None
         seconds = {"map_update_s": map_s, "calibrate_s": t_cal - t_iter, "plan_s": t_plan - t_cal}
         # 2. execute to the next decision point, observing on the way
         until, stopped_by = 0.0, "no plan"
@@ -501,6 +512,29 @@ def unmeasured(points: FloatArray, measured: FloatArray, gap: float) -> FloatArr
     z = np.where(near, measured[np.minimum(idx, len(measured) - 1), 2], -np.inf).max(axis=1)
     phantom = near.any(axis=1) & (points[:, 2] > z + PHANTOM_M)
     return np.asarray(points[~phantom], dtype=np.float64)
+
+
+def _look(
+    remaining: Waypoints,
+    position: FloatArray,
+    mode: Mode,
+    state: Any,
+    stopping: Trajectory | None,
+    robot: RobotConfig,
+    progress: int,
+    looked: set[int],
+) -> Trajectory | None:
+    """An in-place turn toward the route ahead (:mod:`tadreamer.mission.look`) when no plan was
+    found, once per waypoint reached; None when already looked from here or already facing it."""
+    target = look_target(remaining, position)
+    if progress in looked or target is None:
+        return None
+    yaw = float(state.yaw) if stopping is None else float(stopping.yaw[-1])
+    limits = robot.ground if mode is Mode.GROUND else robot.air
+    turn = look_toward(position, yaw, target, mode, float(limits.max_yaw_rate))
+    if turn is not None:
+        looked.add(progress)
+    return turn
 
 
 def _deceleration(robot: RobotConfig, mode: Mode) -> float:
