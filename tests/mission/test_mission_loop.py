@@ -72,3 +72,15 @@ def test_the_iteration_limit_stops_the_mission_and_says_so():
     result, _, _ = simulated_mission("red-box-2", 1, MissionConfig(max_iterations=1))
     assert result.decision.action == "stop" and "max_iterations (1)" in result.decision.reason
     assert len(result.iterations) == 1 and not result.reached
+
+
+def test_a_route_leaving_the_first_frame_sideways_is_seen_by_turning_and_then_planned():
+    # square: the route leaves the start 60° to the left, outside the ToF's ±35°: no plan on the
+    # first frame (both loops planned nothing); the closed loop turns toward it and plans on
+    result, _, _ = simulated_mission("square", 0, MissionConfig(max_iterations=3))
+    first, second = result.iterations[:2]
+    assert first.plan is None and any("turned in place" in n for n in first.warnings)
+    assert np.allclose(first.command.position, first.position, atol=1e-9)  # a turn, not a move
+    assert second.plan is not None
+    _, p, _ = result.executed_samples()
+    assert np.linalg.norm(p[-1, :2] - p[0, :2]) > 1.0  # and it went on along the route
