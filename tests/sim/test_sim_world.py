@@ -87,10 +87,39 @@ def test_a_collision_with_the_exact_scene_stops_the_robot(scenario):
 
 def test_a_dynamic_variant_puts_an_obstacle_on_the_route_after_the_start():
     sc, arrivals = dynamic_variant("red-box-1+box")
-    (at, box), = arrivals
+    ((at, box),) = arrivals
     assert at > 0 and sc.scene.obstacle_distance(np.array([box.center]))[0] > 0  # not in the scenario
     world = SimWorld(sc, seed=0, arrivals=arrivals)
     assert len(world.scene.primitives) == len(sc.scene.primitives)
     p0 = sc.T_world_start[:3, 3]
     world.execute(_line(p0, p0 + 0.5 * sc.T_world_start[:3, 0], speed=0.1), until=at + 0.5)
     assert world.scene.primitives[-1] is box
+
+
+def test_a_landing_commanded_below_the_floor_touches_down_on_it_and_one_onto_a_box_still_hits_it(
+    scenario,
+):
+    # red-box-2 seed 1: a landing cell on imagined floor 0.17 m too low; the descent touches
+    # down at contact (the body at the ride height) instead of driving 0.1 m into the floor
+    world = SimWorld(scenario, seed=5)
+    z = scenario.T_world_start[2, 3]
+    world.execute(_line([0, 0, z], [0, 0, z + 1.0], mode=Mode.AIR, event_at=0), until=100.0)
+    down = _line([0, 0, z + 1.0], [0, 0, z - 0.17], speed=0.3, mode=Mode.AIR)
+    done = world.execute(down, until=100.0)
+    assert done.stopped is None and not world.collided
+    truth = world.truth()
+    assert truth.position[:, 2].min() == pytest.approx(scenario.camera_height, abs=1e-9)
+    # flying low across the floor is still a crash
+    world2 = SimWorld(scenario, seed=5)
+    world2.execute(_line([0, 0, z], [0, 0, z + 0.3], mode=Mode.AIR, event_at=0), until=100.0)
+    low = world2.execute(_line([0, 0, z + 0.3], [1.5, 0, 0.05], speed=0.5, mode=Mode.AIR), until=100.0)
+    assert low.stopped == "collision"
+    # and a descent onto the red box (5.2, 0.2; 0.55 m) hits the box
+    world3 = SimWorld(scenario, seed=5)
+    box_top = 0.55 + scenario.camera_height
+    world3.execute(_line([0, 0, z], [0, 0, 1.5], mode=Mode.AIR, event_at=0), until=100.0)
+    world3.execute(_line([0, 0, 1.5], [5.2, 0.2, 1.5], speed=1.0, mode=Mode.AIR), until=100.0)
+    onto = world3.execute(
+        _line([5.2, 0.2, 1.5], [5.2, 0.2, box_top - 0.1], speed=0.3, mode=Mode.AIR), until=100.0
+    )
+    assert onto.stopped == "collision"

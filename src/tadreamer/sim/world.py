@@ -10,7 +10,9 @@ The robot has a true state (known only here) and an odometry estimate (what it r
   altitude comes from a downward rangefinder: at 5 cm too low, a landing at the ride height put
   the 0.2 m body on the ground, which the judge counts as a crash).
   Each take-off and landing holds the robot for ``takeoff_s`` / ``landing_s`` more (spool-up,
-  touch-down).
+  touch-down). A vertical descent stops where the landing gear meets the true ground (the body
+  at the ride height), however low the command goes: a landing on a floor the planner believes
+  lower touches down early, as a real one does.
 - **Odometry**: every step's motion is integrated with noise growing with the step's length
   (``OdometryConfig``: horizontal position σ per metre, yaw σ per metre; the height is measured,
   not integrated), so the estimate drifts from the truth as the robot moves; the true motion is
@@ -56,6 +58,9 @@ __all__ = [
     "split_variant",
 ]
 
+#: A flying command slower than this horizontally (m/s) is a vertical descent or a hover: it
+#: meets the ground on the landing gear (see :meth:`SimWorld._touch_down`).
+VERTICAL_MPS = 0.05
 #: Seed streams (children of SeedSequence(seed)).
 _TOF, _ODOMETRY, _TRACKING, _IMAGINE = range(4)
 
@@ -173,6 +178,7 @@ class SimWorld:
         est = cmd_p + self._tracking_error(cmd_t + self._t, cmd_p, cmd_yaw, modes)
         est[0] = self._est
         true, yaw_true = self._true_motion(est, cmd_yaw, modes)
+        true = self._touch_down(true, cmd_v, modes)
         est = self._reported(true, est)
         clearance = self._clearance(self._t + cmd_t, true)
         stop = self._first_collision(true, modes, clearance)
@@ -251,6 +257,24 @@ class SimWorld:
             z = self.scene.ground_height(true[ground, 0], true[ground, 1]) + self.scenario.camera_height
             true[ground, 2] = np.where(np.isfinite(z), z, true[ground, 2])
         return true, yaw - theta
+
+    def _touch_down(self, true: FloatArray, velocity: FloatArray, modes: list[Mode]) -> FloatArray:
+        """A vertical descent (flying, commanded horizontal speed under :data:`VERTICAL_MPS`)
+        ends on the landing gear: the body stops at the true ground plus the ride height, as a
+        real landing does at contact, however low the command goes (a landing cell on imagined
+        floor 0.17 m too low sent the body 0.1 m into the floor). Flying into the ground along
+        the way, and coming down onto an obstacle, are still collisions."""
+        air = np.array([m is Mode.AIR for m in modes])
+        vertical = air & (np.hypot(velocity[:, 0], velocity[:, 1]) < VERTICAL_MPS)
+        vertical[0] = False
+        if not vertical.any():
+            return true
+        floor = self.scene.ground_height(true[vertical, 0], true[vertical, 1]) + self.scenario.camera_height
+        out = true.copy()
+        out[vertical, 2] = np.where(
+            np.isfinite(floor), np.maximum(true[vertical, 2], floor), true[vertical, 2]
+        )
+        return out
 
     def _reported(self, true: FloatArray, est: FloatArray) -> FloatArray:
         """The odometry's height on the ground follows the true terrain (it measures it); x, y and
