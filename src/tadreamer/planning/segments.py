@@ -135,6 +135,28 @@ def _nearest_cell(world: PlanningMap, xy: FloatArray, ok: np.ndarray, radius: fl
     return centers[best] if d[best] <= radius else None
 
 
+def _on_level(world: PlanningMap, xy: FloatArray, ground_z: float, robot: RobotConfig) -> np.ndarray:
+    """Cells (nx, ny) on the level a ground waypoint asks for: near ``xy`` (the landing search
+    radius), whose terrain is within ``ground.max_step`` of the height nearest ``ground_z`` (its
+    height less the ride height) there. A waypoint moved out of an obstacle stays on its own
+    ground: red-box-2's stop, 0.1 m below the (imagined) floor in front of the box, went to the
+    nearest free cell, the box's top 0.66 m higher (within the height tolerance), the landing
+    followed it there and the robot came down into the box."""
+    t = world.terrain
+    grid = t.grid
+    c = grid.index(np.asarray(xy, dtype=np.float64)[None, :2])[0]
+    r = math.ceil(robot.landing.search_radius / grid.resolution)
+    lo = np.maximum(c - r, 0)
+    hi = np.minimum(c + r + 1, np.asarray(grid.shape))
+    win = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
+    off = np.abs(t.height[win] - ground_z)
+    usable = t.known[win] & np.isfinite(off)
+    out = np.zeros(grid.shape, dtype=bool)
+    if usable.any():
+        out[win] = usable & (off <= float(off[usable].min()) + robot.ground.max_step)
+    return out
+
+
 def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConfig) -> list[PreparedWaypoint]:
     """Snap ground waypoints onto free terrain, lift and free air waypoints (see module docstring)."""
     if len(waypoints) < 2:
@@ -153,7 +175,9 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
             xy = p[:2]
             # the body must fit at the point itself (interpolated), not only in its cell
             if world.band.query(xy[None])[0][0] < fits_clearance:
-                moved = _nearest_cell(world, xy, fits, radius)
+                moved = _nearest_cell(
+                    world, xy, fits & _on_level(world, xy, p[2] - robot.ride_height, robot), radius
+                )
                 if moved is None:
                     raise PlanningInfeasibleError(
                         seg,
