@@ -136,25 +136,30 @@ def _nearest_cell(world: PlanningMap, xy: FloatArray, ok: np.ndarray, radius: fl
 
 
 def _on_level(world: PlanningMap, xy: FloatArray, ground_z: float, robot: RobotConfig) -> np.ndarray:
-    """Cells (nx, ny) on the level a ground waypoint asks for: near ``xy`` (the landing search
-    radius), whose terrain is within ``ground.max_step`` of the height nearest ``ground_z`` (its
-    height less the ride height) there. A waypoint moved out of an obstacle stays on its own
-    ground: red-box-2's stop, 0.1 m below the (imagined) floor in front of the box, went to the
-    nearest free cell, the box's top 0.66 m higher (within the height tolerance), the landing
-    followed it there and the robot came down into the box."""
+    """Cells (nx, ny) on the ground a ground waypoint asks for: the pieces of ground
+    (:func:`ground_components`, joined by steps of at most ``ground.max_step``) near ``xy`` (the
+    landing search radius) that hold a cell within ``ground.max_step`` of the height nearest
+    ``ground_z`` (its height less the ride height) there. A waypoint moved out of an obstacle
+    stays on its own ground, however uneven: red-box-2's stop, 0.1 m below the (imagined) floor
+    in front of the box, went to the nearest free cell, the box's top 0.66 m higher (within the
+    height tolerance), the landing followed it there and the robot came down into the box. (A
+    band of heights about the best match instead kept it off a nearer floor cell 0.17 m up.)"""
+    radius = robot.landing.search_radius
+    label = ground_components(world, robot, xy, radius)
     t = world.terrain
     grid = t.grid
     c = grid.index(np.asarray(xy, dtype=np.float64)[None, :2])[0]
-    r = math.ceil(robot.landing.search_radius / grid.resolution)
+    r = math.ceil(radius / grid.resolution)
     lo = np.maximum(c - r, 0)
     hi = np.minimum(c + r + 1, np.asarray(grid.shape))
     win = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
     off = np.abs(t.height[win] - ground_z)
-    usable = t.known[win] & np.isfinite(off)
-    out = np.zeros(grid.shape, dtype=bool)
-    if usable.any():
-        out[win] = usable & (off <= float(off[usable].min()) + robot.ground.max_step)
-    return out
+    lab = label[win]
+    usable = (lab > 0) & np.isfinite(off)
+    if not usable.any():
+        return np.zeros(grid.shape, dtype=bool)
+    near = usable & (off <= float(off[usable].min()) + robot.ground.max_step)
+    return np.isin(label, np.unique(lab[near]))
 
 
 def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConfig) -> list[PreparedWaypoint]:
