@@ -1,7 +1,8 @@
 """The planner's one entry point: ``plan(cloud_or_map, waypoints, robot) -> PlanResult``.
 
-Steps: 1. build (or reuse) the map; 2. prepare waypoints, repair their modes where asked
-(:mod:`.repair`) and split the mission into pieces (:mod:`.segments`); 3. fit every piece
+Steps: 1. build (or reuse) the map; 2. prepare waypoints (the stop of an object goal on the
+approach side, :mod:`.stop`; every move beyond the clearance a warning), repair their modes
+where asked (:mod:`.repair`) and split the mission into pieces (:mod:`.segments`); 3. fit every piece
 (:mod:`.fitting`: guide path, optimised B-spline, hard checks, split at corners where needed;
 vertical take-offs and landings); 4. lay the motions on one timeline (:mod:`.timeline`) and
 sample it with yaw and turns (:mod:`.sampling`); 5. metrics (:mod:`.metrics`) and what the path
@@ -32,6 +33,7 @@ from tadreamer.planning.profiles import RestToRest
 from tadreamer.planning.repair import MODE_POLICIES, ModeRepair, repair_modes
 from tadreamer.planning.sampling import sample_trajectory
 from tadreamer.planning.segments import PreparedWaypoint, layout_pieces, prepare_waypoints
+from tadreamer.planning.stop import move_warnings
 from tadreamer.planning.timeline import PlannedPiece, assemble
 from tadreamer.types import Mode, PointCloud, Trajectory, Waypoints
 
@@ -166,6 +168,7 @@ def plan(
         # 3. every piece's motions
         stage = {"search_s": 0.0, "optimize_s": 0.0, "check_s": 0.0}
         warnings: list[str] = [f"mode repair: {r.reason}" for r in repairs]
+        warnings.extend(move_warnings(world, prepared, robot))
         fits = [fit_piece(world, p, robot, stage, warnings) for p in pieces]
         timing.update(stage)
         # 4. timeline and samples

@@ -27,6 +27,14 @@ from tadreamer.planning.diagnose import explain_air_block, explain_ground_block,
 from tadreamer.planning.errors import PlanningInfeasibleError
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.planning.search import air_checker, air_path, ground_checker, ground_path, straight_leg_free
+from tadreamer.planning.stop import (
+    APPROACH_SIDE,
+    NEAREST_FREE,
+    approach_reference,
+    approach_side_stop,
+    is_object_goal,
+    move_threshold,
+)
 from tadreamer.types import Mode, Waypoints
 
 __all__ = [
@@ -64,7 +72,8 @@ class PieceKind(str, Enum):
 class PreparedWaypoint:
     """Input waypoint ``index`` moved to where the robot can be: ``position`` (3,) m (the map's
     frame). ``inserted`` marks a waypoint the mode repair added (``index`` is then that of the
-    input waypoint before it, ``original`` its own position)."""
+    input waypoint before it, ``original`` its own position). ``placed`` says how the stop of an
+    object goal was placed (:mod:`.stop`; empty for every other waypoint)."""
 
     index: int
     original: FloatArray
@@ -72,6 +81,7 @@ class PreparedWaypoint:
     yaw: float | None
     mode: Mode
     inserted: bool = False
+    placed: str = ""
 
     @property
     def moved(self) -> float:
@@ -136,7 +146,8 @@ def _nearest_cell(world: PlanningMap, xy: FloatArray, ok: np.ndarray, radius: fl
 
 
 def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConfig) -> list[PreparedWaypoint]:
-    """Snap ground waypoints onto free terrain, lift and free air waypoints (see module docstring)."""
+    """Snap ground waypoints onto free terrain, lift and free air waypoints (see module docstring);
+    the stop of an object goal goes to the approach side of the object (:mod:`.stop`)."""
     if len(waypoints) < 2:
         raise ValidationError(f"a mission needs at least 2 waypoints, but got {len(waypoints)}")
     runs = mode_runs(waypoints.modes)
@@ -149,11 +160,16 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
     for i, w in enumerate(waypoints):
         p = np.array(w.position, dtype=np.float64)
         seg, first, last = seg_of[i]
+        placed = ""
         if w.mode is Mode.GROUND:
             xy = p[:2]
             # the body must fit at the point itself (interpolated), not only in its cell
             if world.band.query(xy[None])[0][0] < fits_clearance:
-                moved = _nearest_cell(world, xy, fits, radius)
+                moved = None
+                if i == len(waypoints) - 1:
+                    moved, placed = _object_stop(world, waypoints, robot, fits_clearance, safe)
+                if moved is None:
+                    moved = _nearest_cell(world, xy, fits, radius)
                 if moved is None:
                     raise PlanningInfeasibleError(
                         seg,
@@ -173,7 +189,11 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
                     seg, Mode.GROUND, first, last, _height_mismatch(world, i, p, q, robot)
                 )
         else:
-            q = free_air_point(world, p, robot, safe, radius)
+            q = None
+            if i == len(waypoints) - 1:
+                q, placed = _object_stop(world, waypoints, robot, fits_clearance, safe)
+            if q is None:
+                q = free_air_point(world, p, robot, safe, radius)
             if q is None:
                 raise PlanningInfeasibleError(
                     seg,
@@ -183,8 +203,46 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
                     f"waypoint {i} at {world.show(p)} is inside an obstacle{_unknown_note(robot)} and no "
                     f"free space lies within {radius:g} m",
                 )
-        out.append(PreparedWaypoint(i, p, q, w.yaw, w.mode))
+        out.append(PreparedWaypoint(i, p, q, w.yaw, w.mode, placed=placed))
     return out
+
+
+def _object_stop(
+    world: PlanningMap, waypoints: Waypoints, robot: RobotConfig, fits_clearance: float, safe: float
+) -> tuple[FloatArray | None, str]:
+    """Where the stop (the last waypoint) goes when it is an object goal: the free pose next to
+    the object on the approach side (:mod:`.stop`), (x, y) for a ground stop and (x, y, z) for a
+    flying one; (None, how) when it is no object goal or that side has no free pose (the caller
+    then takes the nearest free place)."""
+    w = waypoints[-1]
+    p = np.array(w.position, dtype=np.float64)
+    if w.mode is Mode.AIR:
+        h, _ = world.terrain.height_at(p[None])
+        p[2] = max(p[2], h[0] + robot.air.min_flight_height)
+    if not is_object_goal(world, p, w.mode, robot):
+        return None, ""
+    ref = approach_reference(list(waypoints.positions), move_threshold(robot))
+    if ref is None:
+        return None, NEAREST_FREE
+    if w.mode is Mode.GROUND:
+
+        def fits(q: FloatArray) -> bool:
+            return bool(world.band.query(q[None, :2])[0][0] >= fits_clearance)
+
+    else:
+
+        def fits(q: FloatArray) -> bool:
+            h, _ = world.terrain.height_at(q[None])
+            high = q[2] >= h[0] + robot.air.min_flight_height
+            return bool(high and world.esdf.query(q[None])[0][0] >= safe)
+
+        if fits(p):  # free where it is (lifted to the flight height): nothing to move
+            return None, ""
+    step = 0.5 * world.terrain.grid.resolution
+    q = approach_side_stop(p, ref, fits, robot.landing.search_radius, step)
+    if q is None:
+        return None, NEAREST_FREE
+    return (q[:2] if w.mode is Mode.GROUND else q), APPROACH_SIDE
 
 
 def _height_mismatch(world: PlanningMap, i: int, p: FloatArray, q: FloatArray, robot: RobotConfig) -> str:

@@ -1,0 +1,120 @@
+"""Goals that are objects: where the robot stops when the route ends on or in one.
+
+"Stop at the red box" makes the imagined route end on or in the box, because the video's last
+frame is taken at the object. The planner cannot stop there; it has to move that waypoint to
+where the body fits, and which free place it picks decides whether the robot ends in front of
+the box or beside or behind it.
+
+The rule (:func:`is_object_goal`): the route's **last** waypoint is an object goal when the body
+does not fit there because of an obstacle: an obstacle column of the ground band (a ground stop)
+or an occupied voxel (a flying stop) lies within the clearance the planner keeps (radius + safety
+margin) plus a cell. It is decided on the map alone, so it holds whatever named the object (the
+instruction, the VLM's stop, or nothing at all); unknown, rough or steep ground that keeps the
+body out is not an object, and the stop is then moved to the nearest free place as any waypoint.
+
+The stop of an object goal (:func:`approach_side_stop`) is the first place where the body fits
+on the line from the waypoint back towards the approach, the last earlier waypoint at least the
+clearance away horizontally (a landing's vertical leg does not say where the robot came from):
+the free pose next to the object on the side the robot comes from, the body's clearance from
+it. When there is none within ``landing.search_radius`` the nearest free place is used, as for
+any other waypoint.
+
+Moves are never silent (:func:`move_warnings`): a waypoint moved farther than the robot's radius
+plus the safety margin (horizontally) is a warning in the plan, its trajectory JSON and the
+report, naming the waypoint, the distance, where it went and why.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from tadreamer.frames import FloatArray
+from tadreamer.planning.config import RobotConfig
+from tadreamer.planning.mapping import PlanningMap
+from tadreamer.types import Mode
+
+__all__ = ["approach_reference", "approach_side_stop", "is_object_goal", "move_threshold", "move_warnings"]
+
+#: How the stop of an object goal was placed (PreparedWaypoint.placed).
+APPROACH_SIDE = "approach side"
+NEAREST_FREE = "nearest free place"
+
+
+def move_threshold(robot: RobotConfig) -> float:
+    """How far (m, horizontally) a waypoint may be moved without a warning: radius + safety margin,
+    the clearance the planner keeps (the free pose next to an object is that far from it)."""
+    return robot.radius + robot.planner.safety_margin
+
+
+def approach_reference(originals: Sequence[FloatArray], min_distance: float) -> FloatArray | None:
+    """The last of ``originals`` (the route's waypoints, the stop last) at least ``min_distance``
+    m from the stop horizontally: where the robot comes from (None when all are that close)."""
+    stop = np.asarray(originals[-1], dtype=np.float64)
+    for p in reversed(originals[:-1]):
+        q = np.asarray(p, dtype=np.float64)
+        if float(np.linalg.norm(q[:2] - stop[:2])) >= min_distance:
+            return q
+    return None
+
+
+def is_object_goal(world: PlanningMap, p: FloatArray, mode: Mode, robot: RobotConfig) -> bool:
+    """Whether a stop at ``p`` (local) lies in or against an obstacle (see the module docstring)."""
+    reach = move_threshold(robot) + world.terrain.grid.resolution
+    if mode is Mode.AIR:
+        d, _ = world.esdf.query(np.asarray(p, dtype=np.float64)[None])
+        return bool(d[0] < reach)
+    obstacle = world.band.obstacle
+    if obstacle is None or not obstacle.any():
+        return False
+    grid = world.terrain.grid
+    c = grid.index(np.asarray(p, dtype=np.float64)[None, :2])[0]
+    k = math.ceil(reach / grid.resolution)
+    lo = np.maximum(c - k, 0)
+    hi = np.minimum(c + k + 1, np.asarray(grid.shape))
+    ii, jj = np.nonzero(obstacle[lo[0] : hi[0], lo[1] : hi[1]])
+    if len(ii) == 0:
+        return False
+    centers = grid.center_of(np.stack([ii + lo[0], jj + lo[1]], axis=1))
+    # a cell's centre is up to half a diagonal from the obstacle it stands for
+    return bool(np.min(np.linalg.norm(centers - p[None, :2], axis=1)) <= reach + 0.71 * grid.resolution)
+
+
+def approach_side_stop(
+    p: FloatArray, reference: FloatArray, fits: Callable[[FloatArray], bool], max_distance: float, step: float
+) -> FloatArray | None:
+    """The first point (3,) on the horizontal line from ``p`` towards ``reference`` (at ``p``'s
+    height) where ``fits`` holds, searched every ``step`` m up to ``max_distance`` m (and no
+    farther than the reference); None when there is none."""
+    d = np.asarray(reference[:2], dtype=np.float64) - p[:2]
+    length = float(np.linalg.norm(d))
+    if length < 1e-9:
+        return None
+    u = d / length
+    for s in np.arange(step, min(max_distance, length) + 1e-9, step):
+        q = np.array([p[0] + s * u[0], p[1] + s * u[1], p[2]])
+        if fits(q):
+            return q
+    return None
+
+
+def move_warnings(world: PlanningMap, prepared: Sequence, robot: RobotConfig) -> list[str]:
+    """One warning per input waypoint moved farther than :func:`move_threshold` (horizontally)."""
+    limit = move_threshold(robot)
+    out = []
+    last = max((w.index for w in prepared), default=-1)
+    for w in prepared:
+        if w.inserted or w.moved <= limit:
+            continue
+        what = "ground" if w.mode is Mode.GROUND else "air"
+        why = "the body does not fit there" if w.mode is Mode.GROUND else "it lies in or too near an obstacle"
+        head = f"waypoint {w.index} ({what}{', the stop' if w.index == last else ''}) moved {w.moved:.2f} m"
+        where = f"from {world.show(w.original)} to {world.show(w.position)}"
+        how = f" ({w.placed})" if getattr(w, "placed", "") else ""
+        out.append(
+            f"{head} {where}{how}, more than the {limit:.2f} m clearance (radius + safety margin): {why}; "
+            "the plan goes elsewhere than the route asked"
+        )
+    return out
