@@ -49,6 +49,7 @@ from tadreamer.mission.replan import (
     state_at,
     tail,
 )
+from tadreamer.mission.stop import refine_stop
 from tadreamer.mission.world import Imagination, Imaginer, World
 from tadreamer.planning import RobotConfig, build_map, plan
 from tadreamer.planning.planner import PlanResult
@@ -335,6 +336,11 @@ def run_mission(
             remaining = Waypoints(remaining.frame, (remaining[0], *ahead_wps.items))
             goal = remaining[-1].position  # the route's end, on the measured ground when rolling
         imagined_pts = transform_points(T_world_start, cal.apply_points(fused.points))
+        if cfg.loop == "closed":  # an object goal's stop in front of the object once it is measured
+            remaining, stop_note = refine_stop(remaining, route_world, measured.points, imagined_pts, robot)
+            if stop_note is not None:
+                notes.append(stop_note)
+                goal = remaining[-1].position
         if cfg.loop == "closed":  # (not near the robot: the ToF's blind zone in front of it)
             near_robot = np.hypot(*(imagined_pts[:, :2] - np.asarray(p_cmd)[:2]).T) < BLIND_ZONE_M
             imagined_pts = np.vstack(
