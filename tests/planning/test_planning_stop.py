@@ -56,3 +56,12 @@ def test_a_stop_in_the_open_is_not_moved_and_says_nothing(box_world):
     assert result.metrics.max_waypoint_shift_m < 1e-9
     assert not any(" moved " in w for w in result.warnings)
     assert result.waypoints[-1].placed == ""
+
+
+def test_a_wall_beside_the_stop_is_no_object_goal():
+    robot = RobotConfig()
+    world = boxes_world([[2.0, 2.0, -0.1, 7.0, 2.6, 0.6]], (8.0, 4.0))  # a wall along the route
+    result = plan(world.cloud, _mission(5.0, robot), robot)  # the stop 0.2 m from its side
+    last = result.waypoints[-1]
+    assert last.placed == "" and 0 < last.moved <= move_threshold(robot)  # stepped aside, not back
+    assert abs(last.position[0] - 5.0) < 0.1

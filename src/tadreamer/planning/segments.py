@@ -219,11 +219,9 @@ def _object_stop(
     if w.mode is Mode.AIR:
         h, _ = world.terrain.height_at(p[None])
         p[2] = max(p[2], h[0] + robot.air.min_flight_height)
-    if not is_object_goal(world, p, w.mode, robot):
-        return None, ""
     ref = approach_reference(list(waypoints.positions), move_threshold(robot))
-    if ref is None:
-        return None, NEAREST_FREE
+    if ref is None or not is_object_goal(world, p, w.mode, robot, p - ref):
+        return None, ""
     if w.mode is Mode.GROUND:
 
         def fits(q: FloatArray) -> bool:

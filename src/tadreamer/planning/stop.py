@@ -6,11 +6,13 @@ where the body fits, and which free place it picks decides whether the robot end
 the box or beside or behind it.
 
 The rule (:func:`is_object_goal`): the route's **last** waypoint is an object goal when the body
-does not fit there because of an obstacle: an obstacle column of the ground band (a ground stop)
-or an occupied voxel (a flying stop) lies within the clearance the planner keeps (radius + safety
-margin) plus a cell. It is decided on the map alone, so it holds whatever named the object (the
-instruction, the VLM's stop, or nothing at all); unknown, rough or steep ground that keeps the
-body out is not an object, and the stop is then moved to the nearest free place as any waypoint.
+does not fit there because of an obstacle the route runs into: an obstacle column of the ground
+band (a ground stop) or an occupied voxel (a flying stop) lies within the clearance the planner
+keeps (radius + safety margin) plus a cell, and the nearest such one lies under the stop or ahead
+of it (within 60° of the direction the route arrives in; a wall beside it is no object goal).
+It is decided on the map alone, so it holds whatever named the object (the instruction, the
+VLM's stop, or nothing at all); unknown, rough or steep ground that keeps the body out is not an
+object, and the stop is then moved to the nearest free place as any waypoint.
 
 The stop of an object goal (:func:`approach_side_stop`) is the first place where the body fits
 on the line from the waypoint back towards the approach, the last earlier waypoint at least the
@@ -41,6 +43,8 @@ __all__ = ["approach_reference", "approach_side_stop", "is_object_goal", "move_t
 #: How the stop of an object goal was placed (PreparedWaypoint.placed).
 APPROACH_SIDE = "approach side"
 NEAREST_FREE = "nearest free place"
+#: An obstacle within this angle (deg) of the direction the route arrives in is ahead of the stop.
+AHEAD_DEG = 60.0
 
 
 def move_threshold(robot: RobotConfig) -> float:
@@ -60,12 +64,20 @@ def approach_reference(originals: Sequence[FloatArray], min_distance: float) -> 
     return None
 
 
-def is_object_goal(world: PlanningMap, p: FloatArray, mode: Mode, robot: RobotConfig) -> bool:
-    """Whether a stop at ``p`` (local) lies in or against an obstacle (see the module docstring)."""
+def is_object_goal(
+    world: PlanningMap, p: FloatArray, mode: Mode, robot: RobotConfig, forward: FloatArray
+) -> bool:
+    """Whether a stop at ``p`` (local) lies in or against an obstacle ahead of it: the nearest
+    obstacle within the clearance plus a cell, in the cone of ``AHEAD_DEG`` about the horizontal
+    direction ``forward`` the route arrives in (a wall beside the stop is no object it runs into)."""
     reach = move_threshold(robot) + world.terrain.grid.resolution
+    u = np.asarray(forward[:2], dtype=np.float64) / max(float(np.linalg.norm(forward[:2])), 1e-12)
+    cos_cone = math.cos(math.radians(AHEAD_DEG))
     if mode is Mode.AIR:
-        d, _ = world.esdf.query(np.asarray(p, dtype=np.float64)[None])
-        return bool(d[0] < reach)
+        d, grad = world.esdf.query(np.asarray(p, dtype=np.float64)[None])
+        towards = -grad[0, :2]  # the distance falls towards the nearest obstacle
+        n = float(np.linalg.norm(towards))
+        return bool(d[0] < reach and (d[0] <= 0 or (n > 1e-9 and towards @ u >= cos_cone * n)))
     obstacle = world.band.obstacle
     if obstacle is None or not obstacle.any():
         return False
@@ -77,9 +89,13 @@ def is_object_goal(world: PlanningMap, p: FloatArray, mode: Mode, robot: RobotCo
     ii, jj = np.nonzero(obstacle[lo[0] : hi[0], lo[1] : hi[1]])
     if len(ii) == 0:
         return False
-    centers = grid.center_of(np.stack([ii + lo[0], jj + lo[1]], axis=1))
+    rel = grid.center_of(np.stack([ii + lo[0], jj + lo[1]], axis=1)) - p[None, :2]
+    dist = np.linalg.norm(rel, axis=1)
     # a cell's centre is up to half a diagonal from the obstacle it stands for
-    return bool(np.min(np.linalg.norm(centers - p[None, :2], axis=1)) <= reach + 0.71 * grid.resolution)
+    k = int(np.argmin(dist))  # the nearest obstacle is the one the route runs into, or not
+    if dist[k] > reach + 0.71 * grid.resolution:
+        return False
+    return bool(dist[k] <= 0.71 * grid.resolution or rel[k] @ u >= cos_cone * dist[k])
 
 
 def approach_side_stop(
