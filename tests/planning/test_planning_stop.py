@@ -48,6 +48,9 @@ def test_a_move_farther_than_the_clearance_is_a_warning_in_the_trajectory_json(b
     doc = read_trajectory(write_trajectory(tmp_path / "t.json", result.to_document()))
     moves = [w for w in doc.metrics["warnings"] if w.startswith("waypoint 2 (ground, the stop) moved")]
     assert len(moves) == 1 and f"{shift:.2f} m" in moves[0] and "approach side" in moves[0]
+    stop = doc.extra["stop"]
+    assert stop["placed"] == APPROACH_SIDE and stop["moved_m"] == pytest.approx(shift)
+    assert stop["from"][0] == pytest.approx(5.45) and stop["to"][0] < BOX[0]
 
 
 def test_a_stop_in_the_open_is_not_moved_and_says_nothing(box_world):

@@ -75,7 +75,8 @@ class PlanResult:
     def to_document(self) -> TrajectoryDocument:
         """The trajectory file's content: every robot parameter, the samples, and the metrics
         with the planning times (``planning_time_s``) and ``warnings``; per sample ``imagined``
-        when the map had imagined geometry; ``repairs`` (and the mode policy) when repairing."""
+        when the map had imagined geometry; ``repairs`` (and the mode policy) when repairing;
+        ``stop`` (how it was placed, from, to, moved_m; ``world``) when the goal is an object."""
         metrics = {
             **self.metrics.to_dict(),
             "planning_time_s": dict(self.timing),
@@ -85,6 +86,16 @@ class PlanResult:
         extra: dict[str, Any] = {}
         if self.modes == "repair":
             extra = {"modes": self.modes, "repairs": [r.to_dict() for r in self.repairs]}
+        stop = self.waypoints[-1] if self.waypoints else None
+        if stop is not None and stop.placed:  # an object goal (planning.stop)
+            extra["stop"] = {
+                "object_goal": True,
+                "placed": stop.placed,
+                "waypoint": stop.index,
+                "from": [float(v) for v in stop.original],
+                "to": [float(v) for v in stop.position],
+                "moved_m": stop.moved,
+            }
         return TrajectoryDocument(self.trajectory, self.robot.to_dict(), metrics, fields, extra)
 
     def to_dict(self) -> dict[str, Any]:
