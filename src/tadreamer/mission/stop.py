@@ -6,7 +6,7 @@ closed loop's misses on seeds 0-1 were the calibrated stop off by 0.7-0.9 m), bu
 stand-off in front of it. So once the map shows the object, the stop is put back in front of it.
 
 Rule (:func:`refine_stop`), all in ``world``, along the horizontal approach direction ``u`` (from
-the calibrated route's last waypoint at least the clearance from its end to the end, as in
+the calibrated route's last waypoint at least 1 m from its end to the end, as in
 :mod:`tadreamer.planning.stop`):
 
 1. **Object goal or not**: the calibrated imagined cloud has an object surface in the corridor

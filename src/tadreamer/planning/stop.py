@@ -15,8 +15,8 @@ VLM's stop, or nothing at all); unknown, rough or steep ground that keeps the bo
 object, and the stop is then moved to the nearest free place as any waypoint.
 
 The stop of an object goal (:func:`approach_side_stop`) is the first place where the body fits
-on the line from the waypoint back towards the approach, the last earlier waypoint at least the
-clearance away horizontally (a landing's vertical leg does not say where the robot came from):
+on the line from the waypoint back towards the approach, the last earlier waypoint at least 1 m
+away horizontally (a landing's descent does not say where the robot came from):
 the free pose next to the object on the side the robot comes from, the body's clearance from
 it. When there is none within ``landing.search_radius`` the nearest free place is used, as for
 any other waypoint.
@@ -43,6 +43,8 @@ __all__ = ["approach_reference", "approach_side_stop", "is_object_goal", "move_t
 #: How the stop of an object goal was placed (PreparedWaypoint.placed).
 APPROACH_SIDE = "approach side"
 NEAREST_FREE = "nearest free place"
+#: The approach is judged from a waypoint at least this far (m, horizontally) from the stop.
+APPROACH_MIN_M = 1.0
 #: An obstacle within this angle (deg) of the direction the route arrives in is ahead of the stop.
 AHEAD_DEG = 60.0
 
@@ -55,7 +57,11 @@ def move_threshold(robot: RobotConfig) -> float:
 
 def approach_reference(originals: Sequence[FloatArray], min_distance: float) -> FloatArray | None:
     """The last of ``originals`` (the route's waypoints, the stop last) at least ``min_distance``
-    m from the stop horizontally: where the robot comes from (None when all are that close)."""
+    m, and at least ``APPROACH_MIN_M``, from the stop horizontally: where the robot comes from
+    (None when all are that close). The waypoints of a landing's descent drift a few decimetres
+    about the stop (red-box-2 seed 17: 0.44 m, to the side of the box), so the nearest ones do not
+    say which side the robot comes from."""
+    min_distance = max(min_distance, APPROACH_MIN_M)
     stop = np.asarray(originals[-1], dtype=np.float64)
     for p in reversed(originals[:-1]):
         q = np.asarray(p, dtype=np.float64)
