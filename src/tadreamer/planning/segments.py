@@ -34,6 +34,7 @@ from tadreamer.planning.stop import (
     approach_side_stop,
     is_object_goal,
     move_threshold,
+    next_to_obstacle,
 )
 from tadreamer.types import Mode, Waypoints
 
@@ -238,7 +239,7 @@ def _object_stop(
             return None, ""
     step = 0.5 * world.terrain.grid.resolution
     q = approach_side_stop(p, ref, fits, robot.landing.search_radius, step)
-    if q is None:
+    if q is None or not next_to_obstacle(world, q, w.mode, robot):
         return None, NEAREST_FREE
     return (q[:2] if w.mode is Mode.GROUND else q), APPROACH_SIDE
 

@@ -18,8 +18,10 @@ The stop of an object goal (:func:`approach_side_stop`) is the first place where
 on the line from the waypoint back towards the approach, the last earlier waypoint at least 1 m
 away horizontally (a landing's descent does not say where the robot came from):
 the free pose next to the object on the side the robot comes from, the body's clearance from
-it. When there is none within ``landing.search_radius`` the nearest free place is used, as for
-any other waypoint.
+it (:func:`next_to_obstacle`: within radius + safety margin plus a cell of the obstacle). When
+there is none within ``landing.search_radius``, or the first fit is farther from any obstacle
+(rough, unknown or steep ground kept the body out on the way back), the nearest free place is
+used, as for any other waypoint.
 
 Moves are never silent (:func:`move_warnings`): a waypoint moved farther than the robot's radius
 plus the safety margin (horizontally) is a warning in the plan, its trajectory JSON and the
@@ -38,7 +40,14 @@ from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.types import Mode
 
-__all__ = ["approach_reference", "approach_side_stop", "is_object_goal", "move_threshold", "move_warnings"]
+__all__ = [
+    "approach_reference",
+    "approach_side_stop",
+    "is_object_goal",
+    "move_threshold",
+    "move_warnings",
+    "next_to_obstacle",
+]
 
 #: How the stop of an object goal was placed (PreparedWaypoint.placed).
 APPROACH_SIDE = "approach side"
@@ -70,6 +79,26 @@ def approach_reference(originals: Sequence[FloatArray], min_distance: float) -> 
     return None
 
 
+def _nearest_obstacle(world: PlanningMap, p: FloatArray, reach: float) -> FloatArray | None:
+    """The offset (2,) from ``p`` (local) to the nearest obstacle column of the ground band within
+    ``reach`` m (a cell's centre is up to half a diagonal from the obstacle it stands for), or None."""
+    obstacle = world.band.obstacle
+    if obstacle is None or not obstacle.any():
+        return None
+    grid = world.terrain.grid
+    c = grid.index(np.asarray(p, dtype=np.float64)[None, :2])[0]
+    k = math.ceil(reach / grid.resolution) + 1
+    lo = np.maximum(c - k, 0)
+    hi = np.minimum(c + k + 1, np.asarray(grid.shape))
+    ii, jj = np.nonzero(obstacle[lo[0] : hi[0], lo[1] : hi[1]])
+    if len(ii) == 0:
+        return None
+    rel = grid.center_of(np.stack([ii + lo[0], jj + lo[1]], axis=1)) - np.asarray(p)[None, :2]
+    dist = np.linalg.norm(rel, axis=1)
+    i = int(np.argmin(dist))
+    return rel[i] if dist[i] <= reach + 0.71 * grid.resolution else None
+
+
 def is_object_goal(
     world: PlanningMap, p: FloatArray, mode: Mode, robot: RobotConfig, forward: FloatArray
 ) -> bool:
@@ -84,24 +113,22 @@ def is_object_goal(
         towards = -grad[0, :2]  # the distance falls towards the nearest obstacle
         n = float(np.linalg.norm(towards))
         return bool(d[0] < reach and (d[0] <= 0 or (n > 1e-9 and towards @ u >= cos_cone * n)))
-    obstacle = world.band.obstacle
-    if obstacle is None or not obstacle.any():
+    rel = _nearest_obstacle(world, p, reach)
+    if rel is None:
         return False
-    grid = world.terrain.grid
-    c = grid.index(np.asarray(p, dtype=np.float64)[None, :2])[0]
-    k = math.ceil(reach / grid.resolution)
-    lo = np.maximum(c - k, 0)
-    hi = np.minimum(c + k + 1, np.asarray(grid.shape))
-    ii, jj = np.nonzero(obstacle[lo[0] : hi[0], lo[1] : hi[1]])
-    if len(ii) == 0:
-        return False
-    rel = grid.center_of(np.stack([ii + lo[0], jj + lo[1]], axis=1)) - p[None, :2]
-    dist = np.linalg.norm(rel, axis=1)
-    # a cell's centre is up to half a diagonal from the obstacle it stands for
-    k = int(np.argmin(dist))  # the nearest obstacle is the one the route runs into, or not
-    if dist[k] > reach + 0.71 * grid.resolution:
-        return False
-    return bool(dist[k] <= 0.71 * grid.resolution or rel[k] @ u >= cos_cone * dist[k])
+    dist = float(np.linalg.norm(rel))
+    return bool(dist <= 0.71 * world.terrain.grid.resolution or rel @ u >= cos_cone * dist)
+
+
+def next_to_obstacle(world: PlanningMap, q: FloatArray, mode: Mode, robot: RobotConfig) -> bool:
+    """Whether a free pose ``q`` (local) is next to an obstacle: within the clearance plus a cell
+    of one (the stop of an object goal must be; a first fit farther back along the approach was
+    kept out by rough, unknown or steep ground, not by the object)."""
+    reach = move_threshold(robot) + world.terrain.grid.resolution
+    if mode is Mode.AIR:
+        d, _ = world.esdf.query(np.asarray(q, dtype=np.float64)[None])
+        return bool(d[0] <= reach)
+    return _nearest_obstacle(world, q, reach) is not None
 
 
 def approach_side_stop(
