@@ -225,8 +225,10 @@ def _object_stop(
         return None, ""
     if w.mode is Mode.GROUND:
 
-        def fits(q: FloatArray) -> bool:
-            return bool(world.band.query(q[None, :2])[0][0] >= fits_clearance)
+        def fits(q: FloatArray) -> bool:  # at the point and in its cell (a landing looks up cells)
+            at = world.band.query(q[None, :2])[0][0]
+            cell = world.terrain.cell_values(world.band.sdf, q[None])[0]
+            return bool(min(at, cell) >= fits_clearance)
 
     else:
 
