@@ -1,7 +1,8 @@
 """The planner's one entry point: ``plan(cloud_or_map, waypoints, robot) -> PlanResult``.
 
-Steps: 1. build (or reuse) the map; 2. prepare waypoints, repair their modes where asked
-(:mod:`.repair`) and split the mission into pieces (:mod:`.segments`); 3. fit every piece
+Steps: 1. build (or reuse) the map; 2. prepare waypoints (the stop of an object goal on the
+approach side, :mod:`.stop`; every move beyond the clearance a warning), repair their modes
+where asked (:mod:`.repair`) and split the mission into pieces (:mod:`.segments`); 3. fit every piece
 (:mod:`.fitting`: guide path, optimised B-spline, hard checks, split at corners where needed;
 vertical take-offs and landings); 4. lay the motions on one timeline (:mod:`.timeline`) and
 sample it with yaw and turns (:mod:`.sampling`); 5. metrics (:mod:`.metrics`) and what the path
@@ -32,6 +33,7 @@ from tadreamer.planning.profiles import RestToRest
 from tadreamer.planning.repair import MODE_POLICIES, ModeRepair, repair_modes
 from tadreamer.planning.sampling import sample_trajectory
 from tadreamer.planning.segments import PreparedWaypoint, layout_pieces, prepare_waypoints
+from tadreamer.planning.stop import move_warnings
 from tadreamer.planning.timeline import PlannedPiece, assemble
 from tadreamer.types import Mode, PointCloud, Trajectory, Waypoints
 
@@ -78,7 +80,8 @@ class PlanResult:
         """The trajectory file's content: every robot parameter, the samples, and the metrics
         with the planning times (``planning_time_s``) and ``warnings``; per sample ``imagined``
         when the map had imagined geometry and ``unobserved``; ``repairs`` (and the mode policy)
-        when repairing."""
+        when repairing; ``stop`` (how it was placed, from, to, moved_m; ``world``) when the goal is
+        an object."""
         metrics = {
             **self.metrics.to_dict(),
             "planning_time_s": dict(self.timing),
@@ -90,6 +93,16 @@ class PlanResult:
         extra: dict[str, Any] = {}
         if self.modes == "repair":
             extra = {"modes": self.modes, "repairs": [r.to_dict() for r in self.repairs]}
+        stop = self.waypoints[-1] if self.waypoints else None
+        if stop is not None and stop.placed:  # an object goal (planning.stop)
+            extra["stop"] = {
+                "object_goal": True,
+                "placed": stop.placed,
+                "waypoint": stop.index,
+                "from": [float(v) for v in stop.original],
+                "to": [float(v) for v in stop.position],
+                "moved_m": stop.moved,
+            }
         return TrajectoryDocument(self.trajectory, self.robot.to_dict(), metrics, fields, extra)
 
     def to_dict(self) -> dict[str, Any]:
@@ -176,6 +189,7 @@ def plan(
         # 3. every piece's motions
         stage = {"search_s": 0.0, "optimize_s": 0.0, "check_s": 0.0}
         warnings: list[str] = [f"mode repair: {r.reason}" for r in repairs]
+        warnings.extend(move_warnings(world, prepared, robot))
         warm = _warm_paths(world, warm_start)
         fits = [fit_piece(world, p, robot, stage, warnings, warm.get(p.mode)) for p in pieces]
         timing.update(stage)
