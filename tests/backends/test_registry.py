@@ -21,8 +21,16 @@ SIM_TEST = re.compile(r"""[=!]= ?["']sim["']|["']sim["'] in [({]|in \(["']sim["'
 #: the report labels simulated backends from run.json; the imagine loop's result says whether it
 #: was simulated. Remove an entry when its module asks the registry (or its record) instead.
 NOT_YET = {"report/html.py", "imagine/loop.py"}
-#: Not a backend name: the "source" label of the sim sidecar, the extracted bag and the verdict.
-LABELS = {"sim/sidecar.py", "cli/extract.py", "experiments/verdict.py"}
+#: Not a backend name: the "source" label of the sim sidecar, the extracted bag, the verdict, and a
+#: mission's summary (its report, the closed demo's folder check, a replayed bag's provenance).
+LABELS = {
+    "sim/sidecar.py",
+    "cli/extract.py",
+    "experiments/verdict.py",
+    "report/mission.py",
+    "cli/demo_closed.py",
+    "cli/replay.py",
+}
 
 
 def test_no_module_but_the_registry_compares_a_backend_name_with_sim():

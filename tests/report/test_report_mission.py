@@ -153,15 +153,17 @@ def test_every_iteration_states_the_bounds_of_the_route_ahead(mission_run):
     assert all(row[7].endswith(" m") for row in _table_after(page, "iteration")[1:])  # largest bound
 
 
+ROUND = {"iteration": 1, "reason": "the route ahead is blocked", "videos": 2, "error": None}
+
+
 @pytest.mark.parametrize(
     "where",
     [
-        ("iter-1/iteration.json", "reimagination", {"reason": "the route ahead is blocked", "videos": 2}),
-        ("iter-1/iteration.json", "reimaginations", [{"reason": "the route ahead is blocked", "videos": 2}]),
-        ("summary.json", "reimagination_records", [{"iteration": 1, "why": "the route ahead is blocked"}]),
+        ("summary.json", "reimagination", {"count": 1, "max": 2, "reasons": [ROUND["reason"]], "rounds": [ROUND]}),  # noqa: E501
+        ("iter-1/iteration.json", "reimagination", {k: v for k, v in ROUND.items() if k != "iteration"}),
     ],
 )
-def test_re_imagination_records_are_shown_with_their_reasons_wherever_they_are(mission_run, tmp_path, where):
+def test_re_imagination_rounds_are_shown_with_their_reasons(mission_run, tmp_path, where):
     rel, key, value = where
     copy = tmp_path / "run"
     shutil.copytree(mission_run, copy)
@@ -169,6 +171,9 @@ def test_re_imagination_records_are_shown_with_their_reasons_wherever_they_are(m
     doc = json.loads(path.read_text())
     doc[key] = value
     path.write_text(json.dumps(doc))
+    if rel != "summary.json":  # the summary's record of none would hide the iteration's own round
+        summary = json.loads((copy / "mission" / "summary.json").read_text())
+        (copy / "mission" / "summary.json").write_text(json.dumps({**summary, "reimagination": None}))
     page = _parse(render_report(copy))
     assert "Re-imaginations (1)" in page.headings
     records = next(t for t in page.tables if t[0] == ["iteration", "reason", "details"])

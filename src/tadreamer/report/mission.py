@@ -15,10 +15,10 @@ part of the section say so, never the whole report fail):
   ``trajectory.json`` (``samples[].position``, ``samples[].mode``: the replanned trajectory);
 - ``mission/executed.json`` (the executed path, the robot's estimates), ``mission/truth.json``
   (the true path, simulation only) and ``mission/map.ply`` (the final measured map);
-- re-imaginations, whichever way they are recorded: a dict or a list of dicts under any key of
-  ``iteration.json`` that starts with ``reimagin``, else a list of dicts under such a key of
-  ``summary.json`` (each record's ``reason``, or ``why``, and its other plain fields are shown);
-  a count (``summary.reimaginations``) without records says so.
+- re-imaginations (:mod:`tadreamer.mission.reimagine`): the rounds of ``summary.json``'s
+  ``reimagination`` (``rounds``), else each ``iteration.json``'s ``reimagination``; each
+  round's ``reason`` and its other plain fields are shown; a count (``summary.reimaginations``)
+  without records says so.
 """
 
 from __future__ import annotations
@@ -132,16 +132,15 @@ class _Mission:
         return judge if isinstance(judge, dict) else None
 
     def reimaginations(self) -> list[dict[str, Any]]:
-        """Every re-imagination record found (see the module docstring), with its iteration."""
+        """Every re-imagination round recorded (see the module docstring), with its iteration."""
+        spend = self.summary.get("reimagination")
+        if isinstance(spend, dict) and isinstance(spend.get("rounds"), list):
+            return [r for r in spend["rounds"] if isinstance(r, dict)]
         out: list[dict[str, Any]] = []
-        for it in self.iterations:
-            for key, value in it.record.items():
-                if key.startswith("reimagin"):
-                    out += [{"iteration": it.index, **r} for r in _records(value)]
-        if not out:
-            for key, value in self.summary.items():
-                if key.startswith("reimagin"):
-                    out += _records(value)
+        for it in self.iterations:  # a summary without them: each iteration's own round
+            record = it.record.get("reimagination")
+            if isinstance(record, dict):
+                out.append({"iteration": it.index, **record})
         return out
 
 
