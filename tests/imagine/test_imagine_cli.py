@@ -49,7 +49,8 @@ def test_sim_run_end_to_end(tmp_path, first_frame, small_config):
     )
     assert "round 2     2/2 valid; fix: No people or moving objects." in result.output
     selection = json.loads((out / "selection.json").read_text())
-    assert set(selection) == {"round", "candidate", "video", "reason", "source"} and selection["source"] == "sim"
+    assert set(selection) == {"round", "candidate", "video", "reason", "source"}
+    assert selection["source"] == "sim"
     assert (out / selection["video"]).is_file()
     modes = json.loads((out / "modes.json").read_text())
     assert modes["segments"] == [{"takeoff_s": 1.25, "land_s": None}]

@@ -104,6 +104,7 @@ class Loopback(http.server.ThreadingHTTPServer):
         with self.lock:
             self.run, self.kill_pending = None, False
             self.kill_at, self.kill_after_reply, self.received = kill_at, after_reply, 0
+            self.throttled.clear()  # a new process never saw the last one's Retry-After replies
 
     def attach(self, run: Run | None) -> None:
         """The run the armed kill is for (a kill due before it was known happens now)."""

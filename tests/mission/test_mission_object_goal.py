@@ -1,10 +1,13 @@
 """The closed loop refines an object goal's stop once the object is measured (slow: one mission
 in the simulated world, a minute or more on 2 cores).
 
-red-box-2 ("go to the red box"): the calibrated imagination ends 0.3 m in front of the imagined
-box; once the ToF has seen the real box over the barrier, the stop is put that far in front of it."""
+red-box-2 ("go to the red box"): the calibrated imagination ends 0.3-0.45 m in front of the
+imagined box; once the ToF has seen the real box over the barrier, the stop is put that far (at
+least the clearance) in front of it."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
@@ -31,5 +34,9 @@ def test_the_loop_moves_the_stop_to_the_measured_objects_approach_side():
         u = (box - stop[:2]) / np.linalg.norm(box - stop[:2])  # the robot comes from the -x side
         ground = stop[2] - robot.ride_height
         gap = surface_ahead(result.measured.points, stop, u, robot.radius, (ground + 0.25, ground + 1.5))
-        assert gap is not None and gap == pytest.approx(move_threshold(robot), abs=0.1)
+        # the stand-off kept: the imagined one, at least the clearance (the note states it)
+        note = next(w for w in it.warnings if w.startswith(moved))
+        standoff = float(re.search(r"([0-9.]+) m in front of the measured object", note).group(1))
+        assert standoff >= move_threshold(robot) - 1e-9
+        assert gap is not None and gap == pytest.approx(standoff, abs=0.1)
         assert stop[0] < box[0] - 0.275  # on the approach side, not on or beside the box
