@@ -21,6 +21,7 @@ import time
 import xmlrpc.client
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -171,6 +172,7 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
         stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
     )  # fmt: skip
     plays: list[subprocess.Popen] = []
+    instruction: Any = None
     try:
         rospy.init_node("tadreamer_test", anonymous=True, disable_signals=True)
         paths: list[tuple[float, PathMsg]] = []
@@ -254,6 +256,8 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
             _stop(p)
         _stop(node)
         node_log.close()
+        if instruction is not None:  # the tests share one roscore and one rospy client: a latched
+            instruction.unregister()  # instruction left here would start the next test's node at once
 
 
 def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_takes_the_next(master, tmp_path):
@@ -273,6 +277,7 @@ def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_take
         stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
     )  # fmt: skip
     plays: list[subprocess.Popen] = []
+    instruction: Any = None
     try:
         rospy.init_node("tadreamer_test", anonymous=True, disable_signals=True)
         paths: list[tuple[float, PathMsg]] = []
@@ -330,6 +335,8 @@ def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_take
             _stop(p)
         _stop(node)
         node_log.close()
+        if instruction is not None:  # the tests share one roscore and one rospy client: a latched
+            instruction.unregister()  # instruction left here would start the next test's node at once
 
 
 def test_the_example_launch_file_starts_the_node_with_its_config_and_parameters(ros, tmp_path):
