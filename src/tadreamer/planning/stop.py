@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from tadreamer.frames import FloatArray
 from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.types import Mode
+
+if TYPE_CHECKING:  # segments imports this module
+    from tadreamer.planning.segments import PreparedWaypoint
 
 __all__ = [
     "approach_reference",
@@ -149,7 +153,7 @@ def approach_side_stop(
     return None
 
 
-def move_warnings(world: PlanningMap, prepared: Sequence, robot: RobotConfig) -> list[str]:
+def move_warnings(world: PlanningMap, prepared: Sequence[PreparedWaypoint], robot: RobotConfig) -> list[str]:
     """One warning per input waypoint moved farther than :func:`move_threshold` (horizontally)."""
     limit = move_threshold(robot)
     out = []

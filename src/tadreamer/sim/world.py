@@ -274,7 +274,7 @@ class SimWorld:
         if not vertical.any():
             return true
         floor = self.scene.ground_height(true[vertical, 0], true[vertical, 1]) + self.scenario.camera_height
-        out = true.copy()
+        out: FloatArray = true.copy()
         out[vertical, 2] = np.where(
             np.isfinite(floor), np.maximum(true[vertical, 2], floor), true[vertical, 2]
         )
