@@ -183,7 +183,7 @@ def replay_mission(
     from tadreamer.io.bag_replay import BagRecording
     from tadreamer.io.extract import ExtractOptions
     from tadreamer.mission import run_mission
-    from tadreamer.mission.files import write_first_observation, write_iteration, write_result
+    from tadreamer.mission.files import FirstObservationRecorder, write_iteration, write_result
     from tadreamer.mission.replay import ReplayWorld, replay_summary
 
     # 1. everything checked before the bag is read
@@ -213,18 +213,6 @@ def replay_mission(
     steps = Steps("mission (replay)", settings.max_iterations, quiet=quiet)
     with BagRecording(flags.bag, options) as recording, staged_directory(target) as tmp, steps:
         world = ReplayWorld(recording)
-        first: list[Any] = []
-
-        class Recorded:  # the first observation also goes to OUT/observation/
-            def observe(self) -> Any:
-                seen = world.observe()
-                if not first:
-                    first.append(seen)
-                    write_first_observation(tmp / "observation", seen, instruction, recording.camera)
-                return seen
-
-            def execute(self, trajectory: Any, until: float) -> Any:
-                return world.execute(trajectory, until)
 
         def record(it: Any) -> None:
             write_iteration(tmp, it)
@@ -234,7 +222,7 @@ def replay_mission(
             steps.advance(1)
 
         result = run_mission(
-            Recorded(),
+            FirstObservationRecorder(world, tmp / "observation", instruction, recording.camera),
             imagination.imaginer(tmp / "mission"),
             instruction,
             imagination.robot,

@@ -108,28 +108,23 @@ def _recorded_mission(
 ) -> Any:
     """One mission with its files in ``run`` (as `tadreamer mission` writes them), as it goes."""
     from tadreamer.mission import run_mission
-    from tadreamer.mission.files import write_first_observation, write_iteration, write_result
+    from tadreamer.mission.files import FirstObservationRecorder, write_iteration, write_result
 
     run.mkdir(parents=True, exist_ok=False)
-
-    class Recorded:  # the first observation also goes to RUN/observation/
-        first = True
-
-        def observe(self) -> Any:
-            seen = world.observe()
-            if self.first:
-                self.first = False
-                write_first_observation(run / "observation", seen, instruction, world.camera)
-            return seen
-
-        def execute(self, trajectory: Any, until: float) -> Any:
-            return world.execute(trajectory, until)
 
     def record(it: Any) -> None:
         write_iteration(run, it)
         on_iteration(it)
 
-    result = run_mission(Recorded(), imaginer, instruction, robot, config, on_iteration=record, stop=stop)
+    result = run_mission(
+        FirstObservationRecorder(world, run / "observation", instruction, world.camera),
+        imaginer,
+        instruction,
+        robot,
+        config,
+        on_iteration=record,
+        stop=stop,
+    )
     write_result(run, result, {"source": result.imagination.source, "instruction": instruction})
     return result
 

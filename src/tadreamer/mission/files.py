@@ -28,10 +28,16 @@ from tadreamer.io.observation import ObservationWriter
 from tadreamer.io.trajectory import write_trajectory
 from tadreamer.io.waypoints import waypoints_to_dict
 from tadreamer.mission.loop import Iteration, MissionResult
-from tadreamer.robot_state import Sensing
-from tadreamer.types import Intrinsics, PointCloud
+from tadreamer.robot_state import Execution, Sensing
+from tadreamer.types import Intrinsics, PointCloud, Trajectory
 
-__all__ = ["executed_document", "write_first_observation", "write_iteration", "write_result"]
+__all__ = [
+    "FirstObservationRecorder",
+    "executed_document",
+    "write_first_observation",
+    "write_iteration",
+    "write_result",
+]
 
 
 def write_iteration(run: Path, iteration: Iteration) -> Path:
@@ -99,6 +105,26 @@ def write_first_observation(out: Path, first: Sensing, instruction: str, camera:
         obs.set_extrinsics(T_cam_sensor, "given", "the world's ToF mounting")
         obs.set_world(first.T_world_body, "odometry", detail="the first odometry estimate")
         obs.set_instruction(instruction)
+
+
+class FirstObservationRecorder:
+    """A world that also writes its first observation to ``out`` (``write_first_observation``):
+    what `tadreamer mission --bag` and `tadreamer ros` keep of the frame the loop started from."""
+
+    def __init__(self, world: Any, out: Path, instruction: str, camera: Intrinsics | None) -> None:
+        self.world, self.out, self.instruction, self.camera = world, out, instruction, camera
+        self.written = False
+
+    def observe(self) -> Sensing:
+        seen: Sensing = self.world.observe()
+        if not self.written:
+            self.written = True
+            write_first_observation(self.out, seen, self.instruction, self.camera)
+        return seen
+
+    def execute(self, trajectory: Trajectory, until: float) -> Execution:
+        result: Execution = self.world.execute(trajectory, until)
+        return result
 
 
 def _clean(value: Any) -> Any:
