@@ -129,6 +129,40 @@ def test_cli_plot_trajectory(tmp_path):
     assert (tmp_path / "t.png").read_bytes().startswith(PNG_MAGIC)
 
 
+def test_cli_plot_trajectory_bands_the_samples_in_unobserved_space_as_the_report_does(tmp_path, monkeypatch):
+    import tadreamer.report.plots as plots
+    from tadreamer.report.figures import trajectory_views_figure
+
+    traj = _hop_trajectory()
+    unobserved = np.array([m is Mode.AIR for m in traj.modes])
+    samples = [dict(s.to_dict(), unobserved=bool(u)) for s, u in zip(traj.samples(), unobserved, strict=True)]
+    write_json_atomic(tmp_path / "traj.json", {"robot": {}, "samples": samples, "metrics": {}})
+    _write_trajectory(tmp_path / "old.json", traj)  # a file from before the flag: no band
+    drawn = []
+    monkeypatch.setattr(plots, "save_figure", lambda fig, out: drawn.append(fig))
+    for name in ("traj.json", "old.json"):
+        result = runner.invoke(
+            app, ["plot", "trajectory", str(tmp_path / name), "--out", str(tmp_path / "t.png")]
+        )
+        assert result.exit_code == 0, result.output
+
+    def bands(ax):
+        return [ln for ln in ax.get_lines() if ln.get_color() == plots.UNOBSERVED_COLOUR]
+
+    top, profile = drawn[0].axes[:2]
+    report = bands(trajectory_views_figure(traj, None, None, unobserved=unobserved).axes[0])[0]
+    first = int(unobserved.argmax())
+    run = slice(first, first + int(unobserved.sum()) + 1)  # the run and its last interval
+    for ax in (top, profile):
+        (band,) = bands(ax)
+        assert (band.get_linewidth(), band.get_alpha()) == (report.get_linewidth(), report.get_alpha())
+    assert np.array_equal(bands(top)[0].get_xydata(), traj.position[run, :2])
+    assert np.array_equal(bands(profile)[0].get_ydata(), traj.position[run, 2])
+    assert "in unobserved space" in [t.get_text() for t in profile.get_legend().get_texts()]
+    assert not any(bands(ax) for ax in drawn[1].axes)
+    assert "in unobserved space" not in [t.get_text() for t in drawn[1].axes[1].get_legend().get_texts()]
+
+
 def test_cli_plot_trajectory_bad_file_is_one_line_and_writes_nothing(tmp_path):
     (tmp_path / "traj.json").write_text(
         json.dumps({"samples": [{"t": 0, "position": [0, 0], "mode": "ground"}]})

@@ -62,7 +62,10 @@ def trajectory_command(
     drop_nonfinite: DropNonfiniteOption = False,
     force: ForceOption = False,
 ) -> None:
-    """Top view on the map, height profile along the path and speed over time, coloured by mode."""
+    """Top view on the map, height profile along the path and speed over time, coloured by mode;
+    a pink band where the path lies in unobserved space (the samples' `unobserved` flag)."""
+    import numpy as np
+
     from tadreamer.errors import InputFileError
     from tadreamer.frames import Frame
     from tadreamer.io import read_waypoints
@@ -84,7 +87,9 @@ def trajectory_command(
                 f"waypoints are in the '{waypoints.frame.value}' frame, the trajectory in "
                 f"'{document.trajectory.frame.value}'",
             )
-    fig = trajectory_figure(document.trajectory, points, waypoints, document.robot)
+    flags = document.sample_fields.get("unobserved")  # absent in files older than issue 22
+    unobserved = None if flags is None else np.array([bool(f) for f in flags], dtype=bool)
+    fig = trajectory_figure(document.trajectory, points, waypoints, document.robot, unobserved=unobserved)
     save_figure(fig, out)
     console.print(f"wrote {out}", highlight=False, markup=False)
 

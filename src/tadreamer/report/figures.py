@@ -15,7 +15,14 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
-from tadreamer.report.plots import MODE_COLOURS, subsample
+from tadreamer.report.plots import (
+    MODE_COLOURS,
+    UNOBSERVED_COLOUR,
+    draw_unobserved_band,
+    flag_runs,
+    subsample,
+    unobserved_handle,
+)
 from tadreamer.types import Event, Mode, ModeTimeline, Trajectory, Waypoints
 
 __all__ = [
@@ -28,8 +35,6 @@ __all__ = [
     "trajectory_views_figure",
 ]
 
-#: The band drawn under the parts of a path that lie in unobserved space (plots and 3D view).
-UNOBSERVED_COLOUR = "#e377c2"
 _EVENTS = {Event.TAKEOFF: ("^", "take-off"), Event.LAND: ("v", "landing")}
 
 
@@ -189,16 +194,6 @@ def _mode_lines(x: NDArray[np.float64], y: NDArray[np.float64], modes: tuple[Mod
     return LineCollection(segments, colors=[MODE_COLOURS[m] for m in modes[:-1]], linewidths=2.2, zorder=3)
 
 
-def _runs(flags: NDArray[np.bool_] | None) -> list[slice]:
-    """The contiguous runs of True in ``flags`` as slices (each extended by one sample, so that
-    the run's last interval is drawn too)."""
-    if flags is None or not flags.any():
-        return []
-    f = np.concatenate([[False], np.asarray(flags, dtype=bool), [False]])
-    edges = np.flatnonzero(np.diff(f.astype(np.int8)))
-    return [slice(int(a), min(int(b) + 1, len(flags))) for a, b in zip(edges[::2], edges[1::2], strict=True)]
-
-
 def trajectory_views_figure(
     trajectory: Trajectory,
     map_points: NDArray[np.float64] | None,
@@ -225,11 +220,9 @@ def trajectory_views_figure(
         if map_points is not None and len(map_points):
             drawn = subsample(np.asarray(map_points, dtype=np.float64), 30_000, seed=3)
             ax.scatter(drawn[:, a], drawn[:, b], s=0.5, c="0.6", linewidths=0, rasterized=True, zorder=1)
-        for run in _runs(unobserved):  # in unobserved space: a band under the path
-            ax.plot(p[run, a], p[run, b], color=UNOBSERVED_COLOUR, lw=8, alpha=0.35, solid_capstyle="butt",
-                    zorder=2)  # fmt: skip
+        draw_unobserved_band(ax, p[:, a], p[:, b], unobserved)
         ax.add_collection(_mode_lines(p[:, a], p[:, b], trajectory.modes))
-        for run in _runs(imagined):  # over imagined geometry only: a dashed line along the path
+        for run in flag_runs(imagined):  # over imagined geometry only: a dashed line along the path
             ax.plot(p[run, a], p[run, b], color="k", ls=(0, (3, 3)), lw=1.2, zorder=4)
         if waypoints is not None and len(waypoints):
             w = waypoints.positions
@@ -257,7 +250,7 @@ def trajectory_views_figure(
     if imagined is not None and imagined.any():
         handles.append(Line2D([], [], color="k", lw=1.2, ls=(0, (3, 3)), label="over imagined geometry only"))
     if unobserved is not None and unobserved.any():
-        handles.append(Line2D([], [], color=UNOBSERVED_COLOUR, lw=8, alpha=0.35, label="in unobserved space"))
+        handles.append(unobserved_handle())
     handles += [
         Line2D([], [], ls="", marker=m, color="#d62728", label=label) for m, label in _EVENTS.values()
     ]

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -26,14 +27,20 @@ from tadreamer.types import Event, Mode, Trajectory, Waypoints
 __all__ = [
     "FIGURE_SUFFIXES",
     "MODE_COLOURS",
+    "UNOBSERVED_COLOUR",
     "calibration_figure",
+    "draw_unobserved_band",
+    "flag_runs",
     "save_figure",
     "trajectory_figure",
+    "unobserved_handle",
 ]
 
 FloatArray = NDArray[np.float64]
 
 MODE_COLOURS = {Mode.GROUND: "#2ca02c", Mode.AIR: "#1f77b4"}
+#: The band drawn under the parts of a path that lie in unobserved space (plots and 3D view).
+UNOBSERVED_COLOUR = "#e377c2"
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 _EVENT_STYLE = {Event.TAKEOFF: ("^", "take-off"), Event.LAND: ("v", "landing")}
 _MAX_DRAWN_POINTS = 40_000
@@ -53,6 +60,32 @@ def _mode_lines(x: FloatArray, y: FloatArray, modes: tuple[Mode, ...]) -> LineCo
     segments = np.stack([np.column_stack([x[:-1], y[:-1]]), np.column_stack([x[1:], y[1:]])], axis=1)
     colours = [MODE_COLOURS[m] for m in modes[:-1]]
     return LineCollection(segments, colors=colours, linewidths=2.0, zorder=3)
+
+
+def flag_runs(flags: NDArray[np.bool_] | None) -> list[slice]:
+    """The contiguous runs of True in ``flags`` (one per sample) as slices, each extended by one
+    sample so that the run's last interval is drawn too (an interval is marked by its first
+    sample, as the trajectory's ``unobserved_length_m`` counts it)."""
+    if flags is None or not flags.any():
+        return []
+    f = np.concatenate([[False], np.asarray(flags, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(f.astype(np.int8)))
+    return [slice(int(a), min(int(b) + 1, len(flags))) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def draw_unobserved_band(
+    ax: Axes, x: FloatArray, y: FloatArray, unobserved: NDArray[np.bool_] | None
+) -> None:
+    """A wide translucent band under the path (``x``, ``y``, one value per sample) where
+    ``unobserved`` (the trajectory file's per-sample flag) is set: drawn under the mode lines, so a
+    part can be both imagined and unobserved. The same band in every figure that shows it."""
+    for run in flag_runs(unobserved):
+        ax.plot(x[run], y[run], color=UNOBSERVED_COLOUR, lw=8, alpha=0.35, solid_capstyle="butt", zorder=2)
+
+
+def unobserved_handle() -> Line2D:
+    """The legend entry of :func:`draw_unobserved_band`."""
+    return Line2D([], [], color=UNOBSERVED_COLOUR, lw=8, alpha=0.35, label="in unobserved space")
 
 
 def _arc_length(position: FloatArray) -> FloatArray:
@@ -75,11 +108,14 @@ def trajectory_figure(
     waypoints: Waypoints | None = None,
     robot: Mapping[str, Any] | None = None,
     title: str | None = None,
+    unobserved: NDArray[np.bool_] | None = None,
 ) -> Figure:
     """Top view on the map, height profile along the path, and speed over time, by mode.
 
     ``map_points`` (N, 3) and ``waypoints`` in the trajectory's frame (``world``); ``robot`` is
-    the trajectory file's robot block (its per-mode ``max_speed`` lines are drawn when present).
+    the trajectory file's robot block (its per-mode ``max_speed`` lines are drawn when present);
+    ``unobserved`` (one flag per sample, the file's ``unobserved``) is banded in the top view and
+    the height profile as in the report.
     """
     p = trajectory.position
     s = _arc_length(p)
@@ -112,6 +148,8 @@ def trajectory_figure(
             rasterized=True,
             label=f"map within {_CORRIDOR_M:.0f} m of the path",
         )
+    draw_unobserved_band(top, p[:, 0], p[:, 1], unobserved)
+    draw_unobserved_band(profile, s, p[:, 2], unobserved)
     top.add_collection(_mode_lines(p[:, 0], p[:, 1], trajectory.modes))
     profile.add_collection(_mode_lines(s, p[:, 2], trajectory.modes))
     for i, event in enumerate(trajectory.events):
@@ -132,7 +170,10 @@ def trajectory_figure(
     top.autoscale_view()
     profile.set(xlabel="distance along the path (m)", ylabel="z (m)", title="height profile")
     profile.autoscale_view()
-    profile.legend(handles=_legend_handles(events), loc="best", fontsize=8)
+    handles = _legend_handles(events)
+    if unobserved is not None and unobserved.any():
+        handles.append(unobserved_handle())
+    profile.legend(handles=handles, loc="best", fontsize=8)
 
     speeds = np.linalg.norm(trajectory.velocity, axis=1)
     speed.add_collection(_mode_lines(trajectory.t, speeds, trajectory.modes))
