@@ -203,10 +203,11 @@ for label, (base, flag, name) in FILE_OUTPUTS.items():
     if Path(name).suffix in (".json", ".md", ".png", ".csv"):
         case(f"{label} exists", f"{base} {flag} {existing}", flag, existing, "exists; pass --force")
 
-case("plan --bag below a file", f"{PLAN} --out t.json --bag afile/p.bag", "--bag", "afile")
-case("plan --bag in a read-only folder", f"{PLAN} --out t.json --bag {RO}/p.bag", "--bag", "permission")
-case("plan --bag exists", f"{PLAN} --out t.json --bag keep.bag", "--bag", "keep.bag", "pass --force")
-case("plan --bag: a rosbag2 folder not empty", f"{PLAN} --out t.json --bag full", "--bag", "not empty")
+PATH_BAG = f"{PLAN} --out t.json --path-bag"
+case("plan --path-bag below a file", f"{PATH_BAG} afile/p.bag", "--path-bag", "afile")
+case("plan --path-bag in a read-only folder", f"{PATH_BAG} {RO}/p.bag", "--path-bag", "permission")
+case("plan --path-bag exists", f"{PATH_BAG} keep.bag", "--path-bag", "keep.bag", "pass --force")
+case("plan --path-bag: a rosbag2 folder not empty", f"{PATH_BAG} full", "--path-bag", "not empty")
 
 FOLDER_OUTPUTS = {
     "extract --out": EXTRACT,

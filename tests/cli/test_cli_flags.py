@@ -3,7 +3,9 @@ renamed flags saying what they became, and one default mode policy for `plan` an
 
 from __future__ import annotations
 
+import ast
 from collections import defaultdict
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -14,6 +16,7 @@ from tadreamer.cli import app
 from tadreamer.cli.app import COMMANDS, RENAMED_FLAGS, load_command
 
 runner = CliRunner()
+CLI_SOURCES = sorted((Path(__file__).resolve().parents[2] / "src" / "tadreamer" / "cli").glob("*.py"))
 
 
 def _leaves() -> list[tuple[str, Any]]:
@@ -48,6 +51,32 @@ def test_a_flag_name_takes_the_same_kind_of_value_in_every_command():
                 for flag in (*param.opts, *param.secondary_opts):
                     kinds[flag][_kind(param)].append(path)
     clashes = {flag: dict(by) for flag, by in kinds.items() if len(by) > 1}
+    assert not clashes, clashes
+
+
+def _preflight_directions() -> dict[str, dict[str, list[str]]]:
+    """Each flag name a command hands to ``preflight`` (the output policy every command applies
+    before it reads anything): ``files``/``folders`` are what it writes, ``inputs`` what it reads;
+    by direction, the CLI modules that say so."""
+    found: dict[str, dict[str, list[str]]] = defaultdict(lambda: defaultdict(list))
+    for source in CLI_SOURCES:
+        for node in ast.walk(ast.parse(source.read_text(encoding="utf-8"))):
+            if not (isinstance(node, ast.Call) and getattr(node.func, "id", None) == "preflight"):
+                continue
+            for keyword in node.keywords:
+                direction = {"files": "output", "folders": "output", "inputs": "input"}.get(keyword.arg or "")
+                for sub in ast.walk(keyword.value) if direction else ():
+                    if isinstance(sub, ast.Dict):
+                        for key in sub.keys:
+                            if isinstance(key, ast.Constant) and str(key.value).startswith("--"):
+                                found[key.value][direction].append(source.stem)
+    return found
+
+
+def test_a_flag_name_is_an_input_in_every_command_or_an_output_in_every_command():
+    directions = _preflight_directions()
+    assert "output" in directions["--out"] and "input" in directions["--config"]  # the scan sees them
+    clashes = {flag: dict(by) for flag, by in directions.items() if len(by) > 1}
     assert not clashes, clashes
 
 

@@ -58,7 +58,7 @@ def test_plan_writes_px4_and_mavlink_exports(ground: Path) -> None:
     mavutil = pytest.importorskip("pymavlink.mavutil")
     out = ground / "t.json"
     result = _plan(ground, "--out", str(out), "--px4-csv", str(ground / "px4.csv"),
-                   "--mavlink", str(ground / "sp.tlog"), "--bag", str(ground / "p.bag"))  # fmt: skip
+                   "--mavlink", str(ground / "sp.tlog"), "--path-bag", str(ground / "p.bag"))  # fmt: skip
     assert result.exit_code == 0, result.output
     samples = json.loads(out.read_text())["samples"]
     rows = list(csv.DictReader(io.StringIO((ground / "px4.csv").read_text())))
@@ -82,7 +82,7 @@ def test_plan_writes_px4_and_mavlink_exports(ground: Path) -> None:
 
 
 def test_existing_outputs_need_force_and_are_then_replaced(ground: Path) -> None:
-    outputs = {"--out": "t.json", "--csv": "t.csv", "--bag": "p.bag", "--px4-csv": "px4.csv"}
+    outputs = {"--out": "t.json", "--csv": "t.csv", "--path-bag": "p.bag", "--px4-csv": "px4.csv"}
     args = [a for flag, name in outputs.items() for a in (flag, str(ground / name))]
     assert _plan(ground, *args).exit_code == 0
     for name in outputs.values():
@@ -99,7 +99,7 @@ def test_existing_outputs_need_force_and_are_then_replaced(ground: Path) -> None
         assert "/tadreamer/path" in bag.topics or len(bag.topics) == 1
     assert _hidden(ground) == []
     # A rosbag2 folder is replaced whole.
-    folder_bag = ["--out", str(ground / "r.json"), "--bag", str(ground / "r2")]
+    folder_bag = ["--out", str(ground / "r.json"), "--path-bag", str(ground / "r2")]
     assert _plan(ground, *folder_bag).exit_code == 0
     (ground / "r2" / "mine.txt").write_text("mine")
     assert _plan(ground, *folder_bag, "--force").exit_code == 0
@@ -117,7 +117,7 @@ def test_plan_outputs_are_all_or_none_when_a_write_fails(
 
     monkeypatch.setattr(trajectory_io, "write_trajectory_bag", broken)
     result = _plan(ground, "--out", str(ground / "t.json"), "--csv", str(ground / "t.csv"),
-                   "--bag", str(ground / "p.bag"))  # fmt: skip
+                   "--path-bag", str(ground / "p.bag"))  # fmt: skip
     assert result.exit_code == 1 and "Traceback" not in result.output
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert errors == [f"error: {ground / 'p.bag'}: No space left on device"]  # the target, not a temp path

@@ -36,7 +36,7 @@ def test_plan_writes_json_csv_and_bag(tmp_path, wall_world):
             str(out),
             "--csv",
             str(tmp_path / "t.csv"),
-            "--bag",
+            "--path-bag",
             str(tmp_path / "p.bag"),
         ],
     )
@@ -66,8 +66,8 @@ def test_an_existing_bag_is_refused_before_planning_and_nothing_is_written(tmp_p
     args = _files(tmp_path, wall_world, ["ground", "ground", "air", "ground"])
     (tmp_path / "mine.bag").write_text("x")
     out = tmp_path / "traj.json"
-    res = runner.invoke(app, ["plan", *args, "--out", str(out), "--bag", str(tmp_path / "mine.bag")])
-    assert res.exit_code == 1 and "--bag" in res.output and "exists; pass --force" in res.output
+    res = runner.invoke(app, ["plan", *args, "--out", str(out), "--path-bag", str(tmp_path / "mine.bag")])
+    assert res.exit_code == 1 and "--path-bag" in res.output and "exists; pass --force" in res.output
     assert "Traceback" not in res.output
     assert not out.exists() and (tmp_path / "mine.bag").read_text() == "x"
 

@@ -75,6 +75,7 @@ typer.core.TyperGroup.format_help = _piped_width(typer.core.TyperGroup.format_he
 #: using one says what it became.
 RENAMED_FLAGS: dict[tuple[str, str], tuple[str, str]] = {
     ("plan", "--modes"): ("--mode-policy", "`reconstruct --modes` is the mode-timeline file"),
+    ("plan", "--bag"): ("--path-bag", "`run --bag` and `mission --bag` read a recorded bag"),
     ("sim render", "--frames"): ("--frame-count", "`--frames` is a folder of images in `run` and `imagine`"),
     ("bench calibration", "--camera-hfov"): (
         "--use-camera-hfov",

@@ -42,8 +42,8 @@ _HELP = "\n\n".join(
         "\\[landing], \\[power]) and the planner (\\[planner] …); every key is optional. "
         "--print-default-robot prints every key with its default and meaning (as examples/robot.toml).",
         "--out gets the trajectory JSON (robot, samples every 0.05 s with t, position, velocity, "
-        "acceleration, yaw, mode, event, and metrics); --csv the samples as CSV; --bag a nav_msgs/Path "
-        "bag; --px4-csv PX4 TrajectorySetpoint rows in local NED; --mavlink MAVLink 2 "
+        "acceleration, yaw, mode, event, and metrics); --csv the samples as CSV; --path-bag a "
+        "nav_msgs/Path bag; --px4-csv PX4 TrajectorySetpoint rows in local NED; --mavlink MAVLink 2 "
         "SET_POSITION_TARGET_LOCAL_NED packets (a *.tlog gets the telemetry-log timestamps; needs the "
         "px4 extra).",
         "When no feasible trajectory exists the command exits 1 naming the blocked segment. Outputs are "
@@ -85,12 +85,12 @@ def plan_command(
     csv: Annotated[
         Path | None, typer.Option("--csv", metavar="FILE", help="Also write the samples as CSV.")
     ] = None,
-    bag: Annotated[
+    path_bag: Annotated[
         Path | None,
         typer.Option(
-            "--bag",
+            "--path-bag",
             metavar="PATH",
-            help="Also write a nav_msgs/Path bag (*.bag: ROS 1, else a rosbag2 folder).",
+            help="Also write the trajectory as a nav_msgs/Path bag (*.bag: ROS 1, else a rosbag2 folder).",
         ),
     ] = None,
     px4_csv: Annotated[
@@ -178,11 +178,11 @@ def plan_command(
     # 1. Flags and outputs, before any file is read.
     if modes not in ("strict", "repair"):
         raise ConfigError(f"--mode-policy must be 'strict' or 'repair', but got {modes!r}")
-    bag_is_folder = bag is not None and bag.suffix != ".bag"
+    bag_is_folder = path_bag is not None and path_bag.suffix != ".bag"
     preflight(
         files={"--out": out, "--csv": csv, "--px4-csv": px4_csv, "--mavlink": mavlink,
-               **({} if bag_is_folder else {"--bag": bag})},
-        folders={"--bag": bag} if bag_is_folder else {},
+               **({} if bag_is_folder else {"--path-bag": path_bag})},
+        folders={"--path-bag": path_bag} if bag_is_folder else {},
         inputs={"--map": map_path, "--waypoints": waypoints_path, "--robot": robot_path,
                 "--imagined": imagined_path},
         force=force,
@@ -214,7 +214,7 @@ def plan_command(
             modes=modes,
             prefer_ground=prefer_ground,
         )
-    _write_outputs(result, out=out, csv=csv, bag=bag, px4_csv=px4_csv, mavlink=mavlink)
+    _write_outputs(result, out=out, csv=csv, path_bag=path_bag, px4_csv=px4_csv, mavlink=mavlink)
     m = result.metrics
     times = result.timing
     console.print(
@@ -228,7 +228,7 @@ def plan_command(
         console.print(f"{len(result.repairs)} mode repair(s)")
     for warning in result.warnings:
         err_console.print(f"warning: {warning}", markup=False)
-    written = ", ".join(str(p) for p in (out, csv, bag, px4_csv, mavlink) if p is not None)
+    written = ", ".join(str(p) for p in (out, csv, path_bag, px4_csv, mavlink) if p is not None)
     console.print(f"wrote {written}", markup=False, highlight=False)
 
 
@@ -254,7 +254,7 @@ def _write_outputs(result: PlanResult, **paths: Path | None) -> None:
             data = make(path) if name == "mavlink" else make()
             tmp = stack.enter_context(atomic_path(path))
             tmp.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
-        bag = paths.get("bag")
+        bag = paths.get("path_bag")
         if bag is not None:
             write_trajectory_bag(stack.enter_context(staged_path(bag)), traj)
 
