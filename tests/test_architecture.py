@@ -178,3 +178,31 @@ def test_the_mission_loop_never_imports_the_simulator():
     ]
     assert "tadreamer.mission.loop" in SOURCES
     assert not offenders, offenders
+
+
+#: Private names one module still imports from another, to be made public where they live (issue 22
+#: folded io.bag_replay's). A new entry needs a reason; a fixed one must leave this list.
+PRIVATE_IMPORTS_LEFT = {
+    ("tadreamer.cli.replay", "tadreamer.cli.extract"): {"_check_numbers", "_seven_numbers"},
+    ("tadreamer.report.mission", "tadreamer.report.html"): {"_CSS", "_e", "_img", "_num", "_table", "_yes"},
+}
+
+
+def _private_imports(path: Path) -> dict[str, set[str]]:
+    """The ``_private`` names ``path`` imports from other tadreamer modules, by module."""
+    found: dict[str, set[str]] = {}
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("tadreamer"):
+            names = {a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")}
+            if names:
+                found.setdefault(node.module, set()).update(names)
+    return found
+
+
+def test_a_module_imports_only_public_names_of_another():
+    found = {
+        (module, source): names
+        for module, path in SOURCES.items()
+        for source, names in _private_imports(path).items()
+    }
+    assert found == PRIVATE_IMPORTS_LEFT

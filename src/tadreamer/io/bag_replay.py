@@ -37,16 +37,16 @@ from tadreamer.io.extract import (
     IMAGE_TYPES,
     ODOMETRY_TYPES,
     ExtractOptions,
-    _child_to_camera,
-    _extrinsics,
-    _optional_camera_info,
-    _optional_tf,
-    _pick_topic,
-    _provenance,
-    _sensor_time,
-    _static_transforms,
-    _user_extrinsics,
-    _window,
+    bag_provenance,
+    given_extrinsics,
+    log_window,
+    odometry_child_to_camera,
+    pick_camera_info_topic,
+    pick_tf_topic,
+    pick_topic,
+    resolve_extrinsics,
+    sensor_time,
+    static_transform_graph,
 )
 from tadreamer.io.observation import T_CAM_START, T_START_CAM
 from tadreamer.io.ros_messages import (
@@ -112,7 +112,7 @@ class BagRecording:
     # ------------------------------------------------------------------ life cycle
 
     def __enter__(self) -> BagRecording:
-        user = _user_extrinsics(self.options)
+        user = given_extrinsics(self.options)
         bag = Bag(self.path).__enter__()
         try:
             self._open(bag, user)
@@ -131,21 +131,21 @@ class BagRecording:
 
     def _open(self, bag: Bag, user: Any) -> None:
         opts, notes = self.options, self.notes
-        image = _pick_topic(bag, opts.image_topic, DEFAULT_IMAGE_TOPICS, IMAGE_TYPES, "image")
-        cloud = _pick_topic(bag, opts.cloud_topic, (DEFAULT_CLOUD_TOPIC,), CLOUD_TYPES, "cloud")
-        odom = _pick_topic(bag, opts.odom_topic, (DEFAULT_ODOM_TOPIC,), ODOMETRY_TYPES, "odom")
-        info = _optional_camera_info(bag, opts.camera_info_topic, image.name, notes)
-        tf = _optional_tf(bag, opts.tf_topic, notes, needed=user is None)
-        self.window_ns = _window(bag, opts)
-        self.source, self.provenance = _provenance(bag, notes)
+        image = pick_topic(bag, opts.image_topic, DEFAULT_IMAGE_TOPICS, IMAGE_TYPES, "image")
+        cloud = pick_topic(bag, opts.cloud_topic, (DEFAULT_CLOUD_TOPIC,), CLOUD_TYPES, "cloud")
+        odom = pick_topic(bag, opts.odom_topic, (DEFAULT_ODOM_TOPIC,), ODOMETRY_TYPES, "odom")
+        info = pick_camera_info_topic(bag, opts.camera_info_topic, image.name, notes)
+        tf = pick_tf_topic(bag, opts.tf_topic, notes, needed=user is None)
+        self.window_ns = log_window(bag, opts)
+        self.source, self.provenance = bag_provenance(bag, notes)
         self.image_topic, self.cloud_topic, self.odom_topic = image.name, cloud.name, odom.name
         self.camera_info_topic = info.name if info is not None else None
         self.tf_topic = tf.name if tf is not None else None
-        graph = _static_transforms(bag, tf)
+        graph = static_transform_graph(bag, tf)
         camera_frame = self._first_frame_id(bag, image)
         sensor_frame = self._first_frame_id(bag, cloud)
         self.sensor_frame = sensor_frame
-        T_cam_sensor, self.extrinsics_source, self.extrinsics_detail = _extrinsics(
+        T_cam_sensor, self.extrinsics_source, self.extrinsics_detail = resolve_extrinsics(
             graph, user, camera_frame, sensor_frame, tf, notes
         )
         if info is not None:
@@ -166,7 +166,7 @@ class BagRecording:
         T_world_child = track.transforms()[order]
         self.world_frame = tf_frame_name(track.frame_id)
         child = tf_frame_name(track.child_frame_id)
-        T_child_cam, self.child_to_camera = _child_to_camera(
+        T_child_cam, self.child_to_camera = odometry_child_to_camera(
             child, camera_frame, sensor_frame, graph, T_cam_sensor, notes
         )
         T_child_body = T_child_cam @ T_CAM_START
@@ -208,7 +208,7 @@ class BagRecording:
         for message in bag.messages(topics, *self.window_ns):
             if message.topic == self._cloud.name:
                 decoded = _decoded(bag, message.topic, decode_pointcloud2, message.msg)
-                stamp = _sensor_time(decoded.stamp_ns, message.log_time_ns)
+                stamp = sensor_time(decoded.stamp_ns, message.log_time_ns)
                 yield RecordedCloud(stamp, tf_frame_name(decoded.frame_id), self._confident(decoded.cloud))
             else:
                 image = _decoded(bag, message.topic, lambda m, t=message.msgtype: decode_image_message(m, t),
@@ -220,7 +220,7 @@ class BagRecording:
                 rgb = image.array if image.array.ndim == 3 else np.repeat(image.array[:, :, None], 3, axis=2)
                 if rgb.dtype != np.uint8:  # 16-bit grey: keep the high byte
                     rgb = (rgb >> 8).astype(np.uint8)
-                yield RecordedImage(_sensor_time(image.stamp_ns, message.log_time_ns), rgb)
+                yield RecordedImage(sensor_time(image.stamp_ns, message.log_time_ns), rgb)
 
     def _confident(self, cloud: Any) -> FloatArray:
         confidence = cloud.attribute("confidence")

@@ -28,6 +28,11 @@ the window (``start_s``, ``duration_s``) is in log time from the bag's first mes
 Everything is written into a temporary sibling folder that is renamed to ``out`` at the end,
 so a failure never leaves a half-written ``out``; a non-empty ``out`` is replaced only with
 ``force``, and never when it holds the bag.
+
+The choices above are public functions (``pick_topic``, ``pick_camera_info_topic``,
+``pick_tf_topic``, ``log_window``, ``bag_provenance``, ``sensor_time``, ``static_transform_graph``,
+``given_extrinsics``, ``resolve_extrinsics``, ``odometry_child_to_camera``) because
+:mod:`tadreamer.io.bag_replay` reads the same bag as a recording and must decide the same way.
 """
 
 from __future__ import annotations
@@ -75,8 +80,19 @@ __all__ = [
     "ODOMETRY_TYPES",
     "ExtractOptions",
     "ExtractSummary",
+    "GivenExtrinsics",
+    "bag_provenance",
     "extract",
+    "given_extrinsics",
+    "log_window",
+    "odometry_child_to_camera",
+    "pick_camera_info_topic",
+    "pick_tf_topic",
+    "pick_topic",
     "read_extrinsics_file",
+    "resolve_extrinsics",
+    "sensor_time",
+    "static_transform_graph",
 ]
 
 #: Topics of the Odin1 module (the sensor in the paper's experiments).
@@ -225,19 +241,19 @@ def extract(
     """
     opts = options or ExtractOptions()
     out_dir = Path(out)
-    user_extrinsics = _user_extrinsics(opts)
+    user_extrinsics = given_extrinsics(opts)
     with Bag(bag_path) as bag:
         inputs = [("bag", bag.path), ("bag", bag.source)]
         prepare_output_dir(out_dir, force=opts.force, inputs=inputs)
         notes: list[str] = []
-        image_topic = _pick_topic(bag, opts.image_topic, DEFAULT_IMAGE_TOPICS, IMAGE_TYPES, "image")
-        cloud_topic = _pick_topic(bag, opts.cloud_topic, (DEFAULT_CLOUD_TOPIC,), CLOUD_TYPES, "cloud")
-        info_topic = _optional_camera_info(bag, opts.camera_info_topic, image_topic.name, notes)
+        image_topic = pick_topic(bag, opts.image_topic, DEFAULT_IMAGE_TOPICS, IMAGE_TYPES, "image")
+        cloud_topic = pick_topic(bag, opts.cloud_topic, (DEFAULT_CLOUD_TOPIC,), CLOUD_TYPES, "cloud")
+        info_topic = pick_camera_info_topic(bag, opts.camera_info_topic, image_topic.name, notes)
         odom_topic = _optional_odometry(bag, opts.odom_topic, notes)
-        tf_topic = _optional_tf(bag, opts.tf_topic, notes, needed=user_extrinsics is None)
-        window = _window(bag, opts)
-        source, provenance = _provenance(bag, notes)
-        graph = _static_transforms(bag, tf_topic)  # small, and a bad one fails before the frames
+        tf_topic = pick_tf_topic(bag, opts.tf_topic, notes, needed=user_extrinsics is None)
+        window = log_window(bag, opts)
+        source, provenance = bag_provenance(bag, notes)
+        graph = static_transform_graph(bag, tf_topic)  # small, and a bad one fails before the frames
         with ObservationWriter(out_dir, source=source, force=opts.force, inputs=inputs) as writer:
             # 1. Frames: decode and write each image of the window as it streams past.
             frames = _write_frames(bag, image_topic, window, writer, progress)
@@ -248,7 +264,7 @@ def extract(
             if info_topic is not None:
                 _write_camera(bag, info_topic, frames, writer, notes)
             # 4. Extrinsics: the user's, else /tf_static between the image's and the cloud's frames.
-            T_cam_sensor, ext_source, ext_detail = _extrinsics(
+            T_cam_sensor, ext_source, ext_detail = resolve_extrinsics(
                 graph, user_extrinsics, frames.frame_id, cloud["frame_id"], tf_topic, notes
             )
             writer.set_extrinsics(T_cam_sensor, ext_source, ext_detail)
@@ -301,7 +317,7 @@ def extract(
 # --------------------------------------------------------------------------- topics
 
 
-def _pick_topic(
+def pick_topic(
     bag: Bag, chosen: str | None, defaults: tuple[str, ...], msgtypes: frozenset[str], what: str
 ) -> TopicSummary:
     """The user's topic, else the first default present; missing → error listing the bag's topics."""
@@ -337,7 +353,7 @@ def _optional_odometry(bag: Bag, chosen: str | None, notes: list[str]) -> TopicS
     return None
 
 
-def _optional_tf(bag: Bag, chosen: str | None, notes: list[str], *, needed: bool) -> TopicSummary | None:
+def pick_tf_topic(bag: Bag, chosen: str | None, notes: list[str], *, needed: bool) -> TopicSummary | None:
     """The user's TFMessage topic (must exist), else /tf_static when usable, else None."""
     if chosen is not None:
         return bag.require_topic(chosen, TF_TYPES, "tf topic")
@@ -350,7 +366,7 @@ def _optional_tf(bag: Bag, chosen: str | None, notes: list[str], *, needed: bool
     return None
 
 
-def _provenance(bag: Bag, notes: list[str]) -> tuple[str, str | None]:
+def bag_provenance(bag: Bag, notes: list[str]) -> tuple[str, str | None]:
     """("sim" | "bag", the text of /tadreamer/provenance when the bag has one)."""
     topic = bag.topics.get(PROVENANCE_TOPIC)
     if topic is None or topic.msgtype != "std_msgs/msg/String" or topic.count == 0:
@@ -397,9 +413,11 @@ def camera_info_candidate(image_topic: str, candidates: list[str]) -> str | None
     return name if best > runner_up else None
 
 
-def _optional_camera_info(
+def pick_camera_info_topic(
     bag: Bag, chosen: str | None, image_topic: str, notes: list[str]
 ) -> TopicSummary | None:
+    """The user's CameraInfo topic (must exist), else the one :func:`camera_info_candidate` pairs
+    with ``image_topic``; None, with a note naming the candidates, when there is none."""
     if chosen is not None:
         return bag.require_topic(chosen, CAMERA_INFO_TYPES, "camera info topic")
     candidates = [t.name for t in bag.topics_of_type(CAMERA_INFO_TYPES) if t.count > 0]
@@ -411,8 +429,9 @@ def _optional_camera_info(
     return bag.topics[name]
 
 
-def _window(bag: Bag, opts: ExtractOptions) -> tuple[int, int]:
-    """[start, stop) in log-time ns."""
+def log_window(bag: Bag, opts: ExtractOptions) -> tuple[int, int]:
+    """[start, stop) in log-time ns: ``opts.start_s`` and ``opts.duration_s`` from the bag's first
+    message; a start past the end is an error naming the bag."""
     start = bag.start_ns + round(opts.start_s * _NS)
     if start >= bag.end_ns:
         length = (bag.end_ns - bag.start_ns) / _NS
@@ -430,7 +449,7 @@ def _decoded(bag: Bag, message: BagMessage, decode: Any, role: str) -> Any:
         raise InputFileError(bag.path, f"{role} {message.topic!r}: {exc}") from None
 
 
-def _sensor_time(stamp: int, log_time: int) -> int:
+def sensor_time(stamp: int, log_time: int) -> int:
     """Header stamp, or the log time for drivers that leave stamps at 0."""
     return stamp if stamp > 0 else log_time
 
@@ -483,7 +502,7 @@ def _write_frames(
             )
         writer.add_frame(
             _png_array(image),
-            _sensor_time(image.stamp_ns, message.log_time_ns),
+            sensor_time(image.stamp_ns, message.log_time_ns),
             log_time_ns=message.log_time_ns,
         )
         if progress is not None:
@@ -551,7 +570,7 @@ def _write_cloud(
         cloud = cloud.select(keep)
     elif min_confidence is not None:
         notes.append(f"minimum confidence ignored: cloud topic {topic.name!r} has no confidence field")
-    stamp = _sensor_time(decoded.stamp_ns, message.log_time_ns)
+    stamp = sensor_time(decoded.stamp_ns, message.log_time_ns)
     offset = (stamp - origin) / _NS
     if abs(offset) > CLOUD_GAP_NOTE_S:
         notes.append(f"the cloud nearest the first image is {offset:+.3f} s away from it")
@@ -594,7 +613,7 @@ def _nearest_cloud(
         best: BagMessage | None = None
         best_gap = math.inf
         for message in bag.messages([topic.name], *span):
-            gap = abs(_sensor_time(_stamp_or_zero(message.msg), message.log_time_ns) - origin)
+            gap = abs(sensor_time(_stamp_or_zero(message.msg), message.log_time_ns) - origin)
             if gap < best_gap:
                 best, best_gap = message, gap
         if best is not None:
@@ -637,7 +656,7 @@ def _write_camera(
         topic=topic.name,
         image_topic=frames.topic.name,
         frame_id=info.frame_id,
-        stamp_ns=_sensor_time(info.stamp_ns, message.log_time_ns),
+        stamp_ns=sensor_time(info.stamp_ns, message.log_time_ns),
     )
 
 
@@ -672,16 +691,21 @@ def read_extrinsics_file(path: str | Path) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _UserExtrinsics:
+class GivenExtrinsics:
+    """T_cam_sensor the user gave (a file or seven numbers): ``source`` ``"file"`` or ``"given"``,
+    ``detail`` the note for observation.json."""
+
     T_cam_sensor: np.ndarray
     source: str
     detail: str
 
 
-def _user_extrinsics(opts: ExtractOptions) -> _UserExtrinsics | None:
+def given_extrinsics(opts: ExtractOptions) -> GivenExtrinsics | None:
+    """The user's extrinsics, read before the bag is opened (a bad file fails first); None: take
+    them from the bag."""
     if opts.extrinsics_file is not None:
         T = read_extrinsics_file(opts.extrinsics_file)
-        return _UserExtrinsics(T, "file", f"T_cam_sensor from {opts.extrinsics_file}")
+        return GivenExtrinsics(T, "file", f"T_cam_sensor from {opts.extrinsics_file}")
     if opts.T_cam_sensor is not None:
         from tadreamer.frames import as_transform
 
@@ -689,11 +713,11 @@ def _user_extrinsics(opts: ExtractOptions) -> _UserExtrinsics | None:
             T = as_transform(opts.T_cam_sensor, "T_cam_sensor")
         except ValidationError as exc:
             raise ConfigError(f"--t-cam-sensor: {exc}") from None
-        return _UserExtrinsics(T, "given", "T_cam_sensor given on the command line")
+        return GivenExtrinsics(T, "given", "T_cam_sensor given on the command line")
     return None
 
 
-def _static_transforms(bag: Bag, topic: TopicSummary | None) -> TransformGraph | None:
+def static_transform_graph(bag: Bag, topic: TopicSummary | None) -> TransformGraph | None:
     """Every static transform of ``topic`` joined into one graph (None without a topic)."""
     if topic is None:
         return None
@@ -706,9 +730,9 @@ def _static_transforms(bag: Bag, topic: TopicSummary | None) -> TransformGraph |
         raise InputFileError(bag.path, f"tf topic {topic.name!r}: {exc}") from None
 
 
-def _extrinsics(
+def resolve_extrinsics(
     graph: TransformGraph | None,
-    user: _UserExtrinsics | None,
+    user: GivenExtrinsics | None,
     camera_frame: str,
     sensor_frame: str,
     tf_topic: TopicSummary | None,
@@ -807,7 +831,9 @@ def _odometry(
         )
         return count, None
     child = tf_frame_name(track.child_frame_id)
-    T_child_cam, via = _child_to_camera(child, camera_frame, cloud["frame_id"], graph, T_cam_sensor, notes)
+    T_child_cam, via = odometry_child_to_camera(
+        child, camera_frame, cloud["frame_id"], graph, T_cam_sensor, notes
+    )
     T_child_start = T_child_cam @ T_CAM_START
     T_world_start = T_world_child @ T_child_start
     when = "interpolated at the first image" if gap == 0 else f"nearest sample, {gap:.3f} s off"
@@ -837,7 +863,7 @@ def _odometry(
     return count, track.frame_id
 
 
-def _child_to_camera(
+def odometry_child_to_camera(
     child: str,
     camera_frame: str,
     sensor_frame: str,
