@@ -20,8 +20,16 @@ from tadreamer.report.plots import (
     UNOBSERVED_COLOUR,
     draw_unobserved_band,
     flag_runs,
-    subsample,
     unobserved_handle,
+)
+from tadreamer.report.views import (
+    draw_map,
+    finish_view,
+    goal_handles,
+    mark_goals,
+    mark_start_end,
+    start_end_handles,
+    top_side_views,
 )
 from tadreamer.types import Event, Mode, ModeTimeline, Trajectory, Waypoints
 
@@ -215,11 +223,8 @@ def trajectory_views_figure(
     the views, off the data."""
     p = trajectory.position
     fig = Figure(figsize=(12, 5.4))
-    top, side = fig.subplots(1, 2, gridspec_kw={"left": 0.06, "right": 0.99, "top": 0.93, "bottom": 0.24})
-    for ax, (a, b), name in ((top, (0, 1), "top view (x–y)"), (side, (0, 2), "side view (x–z)")):
-        if map_points is not None and len(map_points):
-            drawn = subsample(np.asarray(map_points, dtype=np.float64), 30_000, seed=3)
-            ax.scatter(drawn[:, a], drawn[:, b], s=0.5, c="0.6", linewidths=0, rasterized=True, zorder=1)
+    for ax, a, b, name in top_side_views(fig, bottom=0.24):
+        draw_map(ax, map_points, a, b, grey="0.6")
         draw_unobserved_band(ax, p[:, a], p[:, b], unobserved)
         ax.add_collection(_mode_lines(p[:, a], p[:, b], trajectory.modes))
         for run in flag_runs(imagined):  # over imagined geometry only: a dashed line along the path
@@ -237,15 +242,9 @@ def trajectory_views_figure(
             if event is not None:
                 marker, _ = _EVENTS[event]
                 ax.plot(p[i, a], p[i, b], marker, color="#d62728", ms=9, zorder=5)
-        ax.plot(p[0, a], p[0, b], "o", color="k", ms=6, zorder=5)
-        ax.plot(p[-1, a], p[-1, b], "s", color="k", ms=7, zorder=5)
-        if goal is not None:
-            ax.plot(goal[a], goal[b], "X", color="#ff7f0e", mec="k", ms=12, zorder=6)
-        if true_goal is not None:
-            ax.plot(true_goal[a], true_goal[b], "*", color="#9467bd", mec="k", ms=16, zorder=6)
-        ax.set(xlabel=f"{'xyz'[a]} (m, world)", ylabel=f"{'xyz'[b]} (m)", title=name)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.autoscale_view()
+        mark_start_end(ax, p, a, b)
+        mark_goals(ax, goal, true_goal, a, b)
+        finish_view(ax, a, b, name)
     handles = [Line2D([], [], color=c, lw=2, label=m.value) for m, c in MODE_COLOURS.items()]
     if imagined is not None and imagined.any():
         handles.append(Line2D([], [], color="k", lw=1.2, ls=(0, (3, 3)), label="over imagined geometry only"))
@@ -254,18 +253,10 @@ def trajectory_views_figure(
     handles += [
         Line2D([], [], ls="", marker=m, color="#d62728", label=label) for m, label in _EVENTS.values()
     ]
-    handles += [
-        Line2D([], [], ls="", marker="o", color="k", label="start"),
-        Line2D([], [], ls="", marker="s", color="k", label="planned end"),
-        Line2D([], [], ls="", marker="o", mfc="none", mec="#ff7f0e", label="calibrated waypoints"),
-    ]
+    handles += start_end_handles("planned end")
+    handles.append(Line2D([], [], ls="", marker="o", mfc="none", mec="#ff7f0e", label="calibrated waypoints"))
     if bounds is not None and waypoints is not None and len(bounds) == len(waypoints):
         handles.append(Line2D([], [], color="#ff7f0e", ls=":", lw=1, label="waypoint bound (uncertainty)"))
-    if goal is not None:
-        handles.append(Line2D([], [], ls="", marker="X", color="#ff7f0e", mec="k", label="calibrated goal"))
-    if true_goal is not None:
-        handles.append(
-            Line2D([], [], ls="", marker="*", color="#9467bd", mec="k", ms=10, label="true goal (simulation)")
-        )
+    handles += goal_handles(goal, true_goal, "calibrated goal")
     fig.legend(handles=handles, loc="lower center", ncols=min(6, len(handles)), fontsize=8, frameon=False)
     return fig

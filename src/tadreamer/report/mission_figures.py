@@ -16,7 +16,16 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from numpy.typing import NDArray
 
-from tadreamer.report.plots import MODE_COLOURS, subsample
+from tadreamer.report.plots import MODE_COLOURS
+from tadreamer.report.views import (
+    draw_map,
+    finish_view,
+    goal_handles,
+    mark_goals,
+    mark_start_end,
+    start_end_handles,
+    top_side_views,
+)
 from tadreamer.types import Mode
 
 __all__ = ["Path3", "growth_figure", "mission_views_figure"]
@@ -84,11 +93,8 @@ def mission_views_figure(
     estimates, thick, by mode) and, in simulation, the true path (black dashed); the loop's goal
     (✕) and the true goal (★). The legend sits below the views, off the data."""
     fig = Figure(figsize=(12, 5.6))
-    top, side = fig.subplots(1, 2, gridspec_kw={"left": 0.06, "right": 0.99, "top": 0.93, "bottom": 0.22})
-    for ax, (a, b), name in ((top, (0, 1), "top view (x–y)"), (side, (0, 2), "side view (x–z)")):
-        if map_points is not None and len(map_points):
-            drawn = subsample(np.asarray(map_points, dtype=np.float64), 30_000, seed=3)
-            ax.scatter(drawn[:, a], drawn[:, b], s=0.5, c="0.7", linewidths=0, rasterized=True, zorder=1)
+    for ax, a, b, name in top_side_views(fig, bottom=0.22):
+        draw_map(ax, map_points, a, b, grey="0.7")
         for plan in plans:
             p = plan.position
             if len(p) < 2:
@@ -105,17 +111,11 @@ def mission_views_figure(
             p = executed.position
             colours = [MODE_COLOURS[m] for m in executed.modes[:-1]]
             ax.add_collection(LineCollection(_segments(p, a, b), colors=colours, linewidths=3.0, zorder=3))
-            ax.plot(p[0, a], p[0, b], "o", color="k", ms=6, zorder=5)
-            ax.plot(p[-1, a], p[-1, b], "s", color="k", ms=7, zorder=5)
+            mark_start_end(ax, p, a, b)
         if truth is not None and len(truth.position) >= 2:
             ax.plot(truth.position[:, a], truth.position[:, b], color="k", ls=(0, (3, 3)), lw=1.0, zorder=4)
-        if goal is not None:
-            ax.plot(goal[a], goal[b], "X", color="#ff7f0e", mec="k", ms=12, zorder=6)
-        if true_goal is not None:
-            ax.plot(true_goal[a], true_goal[b], "*", color="#9467bd", mec="k", ms=16, zorder=6)
-        ax.set(xlabel=f"{'xyz'[a]} (m, world)", ylabel=f"{'xyz'[b]} (m)", title=name)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.autoscale_view()
+        mark_goals(ax, goal, true_goal, a, b)
+        finish_view(ax, a, b, name)
     handles = [Line2D([], [], color=c, lw=3, label=f"executed, {m.value}") for m, c in MODE_COLOURS.items()]
     handles += [
         Line2D([], [], color=c, lw=1, alpha=0.55, label=f"planned, {m.value}")
@@ -123,15 +123,7 @@ def mission_views_figure(
     ]
     if truth is not None:
         handles.append(Line2D([], [], color="k", lw=1, ls=(0, (3, 3)), label="true path (simulation)"))
-    handles += [
-        Line2D([], [], ls="", marker="o", color="k", label="start"),
-        Line2D([], [], ls="", marker="s", color="k", label="end"),
-    ]
-    if goal is not None:
-        handles.append(Line2D([], [], ls="", marker="X", color="#ff7f0e", mec="k", label="the loop's goal"))
-    if true_goal is not None:
-        handles.append(
-            Line2D([], [], ls="", marker="*", color="#9467bd", mec="k", ms=10, label="true goal (simulation)")
-        )
+    handles += start_end_handles("end")
+    handles += goal_handles(goal, true_goal, "the loop's goal")
     fig.legend(handles=handles, loc="lower center", ncols=min(5, len(handles)), fontsize=8, frameon=False)
     return fig
