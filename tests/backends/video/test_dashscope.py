@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-from pathlib import Path
 
 import httpx
 import numpy as np
@@ -17,26 +16,11 @@ from tadreamer.backends.http import RetryPolicy
 from tadreamer.backends.video.dashscope import DashScopeWan, PollPolicy, protocol_for
 from tadreamer.errors import ConfigError, InputFileError, ValidationError
 from tadreamer.imagine.protocols import VideoRequest
-from tadreamer.io.video import probe_video, write_video
+from tadreamer.io.video import probe_video
 
-FAKE_KEY = "sk-dashscope-FAKE-KEY-fedcba9876543210"
-BASE = "https://dashscope.test/api/v1"
+from .conftest import BASE, FAKE_KEY, scripted_client
+
 VIDEO_URL = "https://result.oss.test/out.mp4?Expires=1&Signature=abc"
-
-
-@pytest.fixture(scope="module")
-def mp4_bytes(tmp_path_factory) -> bytes:
-    path = tmp_path_factory.mktemp("video") / "v.mp4"
-    frames = np.random.default_rng(0).integers(0, 255, (8, 32, 32, 3), dtype=np.uint8)
-    return write_video(path, frames, fps=8.0).read_bytes()
-
-
-@pytest.fixture
-def frame(tmp_path) -> Path:
-    """A first frame within both protocols' documented limits (480×400 RGB PNG)."""
-    path = tmp_path / "first.png"
-    Image.fromarray(np.full((400, 480, 3), 90, dtype=np.uint8)).save(path)
-    return path
 
 
 class FakeDashScope:
@@ -102,14 +86,7 @@ class Sleeps:
 
 
 def make(server, sleeps=None, **kwargs) -> DashScopeWan:
-    return DashScopeWan(
-        base_url=BASE,
-        env={"DASHSCOPE_API_KEY": FAKE_KEY},
-        transport=httpx.MockTransport(server),
-        sleep=sleeps or Sleeps(),
-        rand=lambda: 0.0,
-        **kwargs,
-    )
+    return scripted_client(server, sleep=sleeps or Sleeps(), **kwargs)
 
 
 def run(gen, frame, tmp_path, seed=3, **request):
@@ -182,10 +159,8 @@ def test_5xx_backoff_is_exponential_and_stops_at_the_deadline(mp4_bytes, frame, 
     server = FakeDashScope(mp4_bytes, submit=down)
     sleeps = Sleeps()
     policy = RetryPolicy(max_attempts=10, base_delay_s=1.0, max_delay_s=30.0, deadline_s=20.0)
-    gen = DashScopeWan(
-        base_url=BASE,
-        env={"DASHSCOPE_API_KEY": FAKE_KEY},
-        transport=httpx.MockTransport(server),
+    gen = scripted_client(
+        server,
         sleep=sleeps,
         rand=lambda: 0.999,
         retry=policy,
@@ -356,13 +331,7 @@ def test_singapore_uploads_the_first_frame_to_its_own_temporary_storage(mp4_byte
         url = str(request.url).replace(intl, BASE)
         return server(httpx.Request(request.method, url, headers=request.headers, content=request.read()))
 
-    gen = DashScopeWan(
-        base_url=intl,
-        env={"DASHSCOPE_API_KEY": FAKE_KEY},
-        transport=httpx.MockTransport(singapore),
-        sleep=Sleeps(),
-        rand=lambda: 0.0,
-    )
+    gen = scripted_client(singapore, sleep=Sleeps(), base_url=intl)
     result = run(gen, frame, tmp_path)
     assert result.ok and gen.image_transport == "upload"
     assert any(u.startswith(intl + "/uploads?") and "action=getPolicy" in u for u in seen)

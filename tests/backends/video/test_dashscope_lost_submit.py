@@ -7,33 +7,16 @@ import json
 from pathlib import Path
 
 import httpx
-import numpy as np
 import pytest
-from PIL import Image
 
 from tadreamer.backends.video.dashscope import DashScopeWan
 from tadreamer.backends.video.dashscope_tasks import LostSubmitError, format_time, prompt_digest
 from tadreamer.imagine.protocols import VideoRequest
-from tadreamer.io.video import write_video
 
-KEY = "sk-dashscope-FAKE-KEY-0123456789abcdef"
-BASE = "https://dashscope.test/api/v1"
+from .conftest import FAKE_KEY, scripted_client
+
 NOW = 1_800_000_000.0  # the wall clock the client and the fake server share
 PROMPT = "fly over the wall"
-
-
-@pytest.fixture(scope="module")
-def mp4_bytes(tmp_path_factory) -> bytes:
-    path = tmp_path_factory.mktemp("video") / "v.mp4"
-    frames = np.random.default_rng(0).integers(0, 255, (8, 32, 32, 3), dtype=np.uint8)
-    return write_video(path, frames, fps=8.0).read_bytes()
-
-
-@pytest.fixture
-def frame(tmp_path) -> Path:
-    path = tmp_path / "first.png"
-    Image.fromarray(np.full((400, 480, 3), 90, dtype=np.uint8)).save(path)
-    return path
 
 
 class Server:
@@ -94,16 +77,7 @@ def client(server: Server, **kwargs) -> DashScopeWan:
     async def no_wait(_: float) -> None:
         return None
 
-    return DashScopeWan(
-        model="wan2.6-i2v",
-        base_url=BASE,
-        env={"DASHSCOPE_API_KEY": KEY},
-        transport=httpx.MockTransport(server),
-        sleep=no_wait,
-        rand=lambda: 0.0,
-        wall=lambda: NOW,
-        **kwargs,
-    )
+    return scripted_client(server, sleep=no_wait, model="wan2.6-i2v", wall=lambda: NOW, **kwargs)
 
 
 def generate(gen: DashScopeWan, frame: Path, out: Path, candidate: int = 1, seed: int = 3):
@@ -135,7 +109,7 @@ def test_a_reply_lost_in_flight_is_found_in_the_task_list_and_not_paid_twice(mp4
     assert listing.url.params["model_name"] == "wan2.6-i2v" and listing.url.params["page_no"] == "1"
     start, end = listing.url.params["start_time"], listing.url.params["end_time"]
     assert len(start) == 14 and start < format_time(NOW) < end  # YYYYMMDDhhmmss around the submit
-    assert listing.headers["Authorization"] == f"Bearer {KEY}"
+    assert listing.headers["Authorization"] == f"Bearer {FAKE_KEY}"
     assert json.loads(state.read_text())["task_id"] == "task-1"
 
 
