@@ -144,14 +144,6 @@ class _Mission:
         return out
 
 
-def _records(value: Any) -> list[dict[str, Any]]:
-    if isinstance(value, dict):
-        return [value]
-    if isinstance(value, list):
-        return [v for v in value if isinstance(v, dict)]
-    return []
-
-
 def _samples(
     doc: Mapping[str, Any] | None, name: str, problems: list[str]
 ) -> tuple[np.ndarray, tuple[Mode, ...]] | None:
