@@ -8,6 +8,7 @@ iteration replans). Bounded: every wait has a deadline.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import math
@@ -20,6 +21,7 @@ import sys
 import time
 import xmlrpc.client
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -154,69 +156,93 @@ def _publish_map_to_odom():
     return tf_static
 
 
-def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sigint(master, tmp_path):
+@dataclass
+class LiveNode:
+    """A `tadreamer ros` node under test, waiting for an instruction, and what it has published."""
+
+    sample: Any
+    node: subprocess.Popen
+    log: Path
+    remap: tuple[str, ...]
+    paths: list[tuple[float, Any]] = field(default_factory=list)
+    modes: list[list[str]] = field(default_factory=list)
+    status: list[tuple[float, dict]] = field(default_factory=list)
+    plays: list[subprocess.Popen] = field(default_factory=list)
+    instruction: Any = None
+    tf_static: Any = None  # kept alive: it latches
+
+    def alive(self) -> None:
+        if self.node.poll() is not None:
+            raise AssertionError(f"the node exited ({self.node.returncode}): {self.log.read_text()}")
+
+    def play(self, *args: str) -> subprocess.Popen:
+        """`rosbag play` of the sample bag (its clock, the node's remappings), stopped at the end."""
+        cmd = ["rosbag", "play", "--clock", "-q", *args, str(self.sample.path), *self.remap]
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
+        self.plays.append(p)
+        return p
+
+
+@contextlib.contextmanager
+def live_node(tmp_path: Path, *, max_iterations: int, args: tuple[str, ...], remap: tuple[str, ...] = ()
+              ) -> Iterator[LiveNode]:  # fmt: skip
+    """The sample bag, a run config, the node started with ``args`` and ``remap`` (the bag's
+    playback gets ``remap`` too), map → odom latched, and the node seen waiting for an instruction
+    on a latched publisher; everything stopped and unregistered at the end."""
     import rospy
     from nav_msgs.msg import Path as PathMsg
     from std_msgs.msg import String
 
     sample = _sample_bag(tmp_path / "odin1.bag")
-    assert (tmp_path / "odin1.bag").read_bytes()[:13] == b"#ROSBAG V2.0\n"  # ROS 1, as rosbag plays it
     config = tmp_path / "run.toml"
-    config.write_text('[mission]\nhorizon_s = 1.0\ncheck_s = 0.5\nmax_iterations = 3\n'
+    config.write_text(f'[mission]\nhorizon_s = 1.0\ncheck_s = 0.5\nmax_iterations = {max_iterations}\n'
                       '[mission.sim]\nscenario = "red-box-1"\n')  # fmt: skip
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
     node_log = open(tmp_path / "node.log", "w")  # noqa: SIM115
-    node = subprocess.Popen(
-        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2", REMAP,
-         "--out", str(tmp_path / "out")],
-        stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-    )  # fmt: skip
-    plays: list[subprocess.Popen] = []
-    instruction: Any = None
+    command = [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2"]
+    node = subprocess.Popen([*command, *remap, *args], stdout=node_log, stderr=subprocess.STDOUT, env=env,
+                            start_new_session=True)  # fmt: skip
+    live = LiveNode(sample, node, tmp_path / "node.log", remap)
     try:
         rospy.init_node("tadreamer_test", anonymous=True, disable_signals=True)
-        paths: list[tuple[float, PathMsg]] = []
-        modes: list[list[str]] = []
-        status: list[tuple[float, dict]] = []
-        rospy.Subscriber("/tadreamer/path", PathMsg, lambda m: paths.append((time.monotonic(), m)))
-        rospy.Subscriber("/tadreamer/modes", String, lambda m: modes.append(json.loads(m.data)))
+        rospy.Subscriber("/tadreamer/path", PathMsg, lambda m: live.paths.append((time.monotonic(), m)))
+        rospy.Subscriber("/tadreamer/modes", String, lambda m: live.modes.append(json.loads(m.data)))
         rospy.Subscriber(
-            "/tadreamer/status", String, lambda m: status.append((time.monotonic(), json.loads(m.data)))
+            "/tadreamer/status", String, lambda m: live.status.append((time.monotonic(), json.loads(m.data)))
         )
-        tf_static = _publish_map_to_odom()  # noqa: F841 (kept alive: it latches)
+        live.tf_static = _publish_map_to_odom()
 
-        def alive() -> None:
-            if node.poll() is not None:
-                raise AssertionError(
-                    f"the node exited ({node.returncode}): {(tmp_path / 'node.log').read_text()}"
-                )
+        def waiting() -> bool:
+            return any(s["stage"] == "waiting for an instruction" for _, s in live.status)
 
-        _wait(
-            "the node's status",
-            lambda: any(s["stage"] == "waiting for an instruction" for _, s in status),
-            120,
-            alive,
-        )
-        instruction = rospy.Publisher("/tadreamer/instruction", String, queue_size=1, latch=True)
-        _wait("the node to subscribe", lambda: instruction.get_num_connections() > 0, 30, alive)
-        instruction.publish(String(data=sample.instruction))
-        _wait("the mission to start", lambda: any(s["stage"] == "started" for _, s in status), 30, alive)
+        _wait("the node's status", waiting, 120, live.alive)
+        live.instruction = rospy.Publisher("/tadreamer/instruction", String, queue_size=1, latch=True)
+        _wait("the node to subscribe", lambda: live.instruction.get_num_connections() > 0, 30, live.alive)
+        yield live
+    finally:
+        for p in live.plays:
+            _stop(p)
+        _stop(node)
+        node_log.close()
+        if live.instruction is not None:  # the tests share one roscore and one rospy client: a latched
+            live.instruction.unregister()  # instruction left here would start the next test's node at once
 
-        def play(*args: str) -> subprocess.Popen:
-            cmd = ["rosbag", "play", "--clock", "-q", *args, str(sample.path), REMAP]
-            p = subprocess.Popen(
-                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True
-            )
-            plays.append(p)
-            return p
 
-        first = play("-u", "1.0")
-        _wait("the first Path", lambda: len(paths) >= 1, 400, alive)
+def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sigint(master, tmp_path):
+    from std_msgs.msg import String
+
+    with live_node(tmp_path, max_iterations=3, args=("--out", str(tmp_path / "out")), remap=(REMAP,)) as live:
+        sample, node, paths, modes, status = live.sample, live.node, live.paths, live.modes, live.status
+        assert sample.path.read_bytes()[:13] == b"#ROSBAG V2.0\n"  # ROS 1, as rosbag plays it
+        live.instruction.publish(String(data=sample.instruction))
+        _wait("the mission to start", lambda: any(s["stage"] == "started" for _, s in status), 30, live.alive)
+        first = live.play("-u", "1.0")
+        _wait("the first Path", lambda: len(paths) >= 1, 400, live.alive)
         first.wait(30)
         _, path = paths[0]
         assert path.header.frame_id == "map" and all(p.header.frame_id == "map" for p in path.poses)
         assert len(path.poses) >= 2
-        _wait("the modes of the first Path", lambda: len(modes) >= 1, 10, alive)
+        _wait("the modes of the first Path", lambda: len(modes) >= 1, 10, live.alive)
         assert len(modes[0]) == len(path.poses) and set(modes[0]) <= {"ground", "air"}
         stamps = [p.header.stamp.to_nsec() for p in path.poses]
         assert stamps == sorted(stamps) and stamps[0] == path.header.stamp.to_nsec()
@@ -227,20 +253,20 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
         expected = (T_MAP_ODOM @ np.append(sample.T_world_start[:3, 3], 1.0))[:3]  # odom is the sim world
         assert np.linalg.norm(start - expected) < 0.6, (start, expected)  # the robot moved ≤ 0.3 m by then
         # the rest of the bag: later clouds end iteration 0, and iteration 1 replans on them
-        play("-s", "1.0")
+        live.play("-s", "1.0")
 
         def replanned() -> bool:
             done = [t for t, s in status if s["stage"] == "iteration" and s["iteration"] == 0]
             return bool(done) and any(t > done[0] for t, _ in paths)
 
-        _wait("a replan after later clouds", replanned, 400, alive)
+        _wait("a replan after later clouds", replanned, 400, live.alive)
         t0 = next(t for t, s in status if s["stage"] == "iteration" and s["iteration"] == 0)
         later = next(m for t, m in paths if t > t0)
         assert later.header.frame_id == "map"
         assert later.header.stamp.to_nsec() > path.header.stamp.to_nsec()
         last_cloud = max(s["last_cloud_stamp"] or 0 for _, s in status)
         assert last_cloud > 1_717_171_716.8 + 1.0  # a cloud from the second part was used
-        _wait("the modes of the replan", lambda: len(modes) >= len(paths), 10, alive)
+        _wait("the modes of the replan", lambda: len(modes) >= len(paths), 10, live.alive)
         assert len(modes[-1]) == len(paths[-1][1].poses)
         assert not [s for _, s in status if s["errors"]], status[-1]
         # the mission's files as it goes (as `tadreamer mission` writes them)
@@ -250,93 +276,40 @@ def test_the_node_plans_on_a_played_bag_replans_on_later_clouds_and_stops_on_sig
         # SIGINT: a clean shutdown
         node.send_signal(signal.SIGINT)
         assert node.wait(30) == 0
-        assert "shut down" in (tmp_path / "node.log").read_text()
-    finally:
-        for p in plays:
-            _stop(p)
-        _stop(node)
-        node_log.close()
-        if instruction is not None:  # the tests share one roscore and one rospy client: a latched
-            instruction.unregister()  # instruction left here would start the next test's node at once
+        assert "shut down" in live.log.read_text()
 
 
 def test_a_cancel_stops_the_mission_at_its_next_decision_point_and_the_node_takes_the_next(master, tmp_path):
     import rospy
-    from nav_msgs.msg import Path as PathMsg
     from std_msgs.msg import Empty, String
 
-    sample = _sample_bag(tmp_path / "odin1.bag")
-    config = tmp_path / "run.toml"
-    config.write_text('[mission]\nhorizon_s = 1.0\ncheck_s = 0.5\nmax_iterations = 5\n'
-                      '[mission.sim]\nscenario = "red-box-1"\n')  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
-    node_log = open(tmp_path / "node.log", "w")  # noqa: SIM115
-    node = subprocess.Popen(
-        [sys.executable, "-m", "tadreamer", "ros", "--config", str(config), "_execute_timeout_s:=2",
-         "/tadreamer/cancel:=/robot/stop"],
-        stdout=node_log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-    )  # fmt: skip
-    plays: list[subprocess.Popen] = []
-    instruction: Any = None
-    try:
-        rospy.init_node("tadreamer_test", anonymous=True, disable_signals=True)
-        paths: list[tuple[float, PathMsg]] = []
-        status: list[tuple[float, dict]] = []
-        rospy.Subscriber("/tadreamer/path", PathMsg, lambda m: paths.append((time.monotonic(), m)))
-        rospy.Subscriber(
-            "/tadreamer/status", String, lambda m: status.append((time.monotonic(), json.loads(m.data)))
-        )
-        tf_static = _publish_map_to_odom()  # noqa: F841 (kept alive: it latches)
-
-        def alive() -> None:
-            if node.poll() is not None:
-                log = (tmp_path / "node.log").read_text()
-                raise AssertionError(f"the node exited ({node.returncode}): {log}")
+    with live_node(tmp_path, max_iterations=5, args=("/tadreamer/cancel:=/robot/stop",)) as live:
+        sample, node, paths, status = live.sample, live.node, live.paths, live.status
 
         def stage(name: str, mission: int = 1) -> Callable[[], bool]:
             return lambda: any(s["stage"] == name and s.get("mission") == mission for _, s in status)
 
-        _wait("the node's status", lambda: any(s["stage"] == "waiting for an instruction" for _, s in status),
-              120, alive)  # fmt: skip
-        instruction = rospy.Publisher("/tadreamer/instruction", String, queue_size=1, latch=True)
         cancel = rospy.Publisher("/robot/stop", Empty, queue_size=1)  # the cancel topic, remapped
-        _wait("the node to subscribe", lambda: instruction.get_num_connections() > 0, 30, alive)
-        _wait("the cancel subscription", lambda: cancel.get_num_connections() > 0, 30, alive)
-        instruction.publish(String(data=sample.instruction))
-        _wait("the mission to start", stage("started"), 30, alive)
-
-        def play(*args: str) -> subprocess.Popen:
-            cmd = ["rosbag", "play", "--clock", "-q", *args, str(sample.path)]
-            p = subprocess.Popen(
-                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True
-            )
-            plays.append(p)
-            return p
-
-        play("-u", "1.0").wait(60)
-        _wait("the first Path", lambda: len(paths) >= 1, 400, alive)
+        _wait("the cancel subscription", lambda: cancel.get_num_connections() > 0, 30, live.alive)
+        live.instruction.publish(String(data=sample.instruction))
+        _wait("the mission to start", stage("started"), 30, live.alive)
+        live.play("-u", "1.0").wait(60)
+        _wait("the first Path", lambda: len(paths) >= 1, 400, live.alive)
         cancel.publish(Empty())  # while iteration 0 executes
-        _wait("the cancel's status", stage("cancelling"), 30, alive)
-        play("-s", "1.0")  # its clouds end iteration 0: the decision point
-        _wait("the cancelled mission", stage("cancelled"), 400, alive)
+        _wait("the cancel's status", stage("cancelling"), 30, live.alive)
+        live.play("-s", "1.0")  # its clouds end iteration 0: the decision point
+        _wait("the cancelled mission", stage("cancelled"), 400, live.alive)
         last = next(s for _, s in status if s["stage"] == "cancelled")
         assert last["reason"] == "cancelled on the cancel topic" and last["decision"] == "stop"
         assert last["iteration"] == 0 and last["iterations"] == 1 and not last["errors"]
         assert not any(s["stage"] == "iteration" and s["iteration"] > 0 for _, s in status)  # no replan
-        _wait("the empty Path", lambda: len(paths[-1][1].poses) == 0, 10, alive)
+        _wait("the empty Path", lambda: len(paths[-1][1].poses) == 0, 10, live.alive)
         assert paths[-1][1].header.frame_id == "map"
         # the node takes the next instruction
-        instruction.publish(String(data=sample.instruction))
-        _wait("the next mission", stage("started", mission=2), 30, alive)
+        live.instruction.publish(String(data=sample.instruction))
+        _wait("the next mission", stage("started", mission=2), 30, live.alive)
         node.send_signal(signal.SIGINT)
         assert node.wait(30) == 0
-    finally:
-        for p in plays:
-            _stop(p)
-        _stop(node)
-        node_log.close()
-        if instruction is not None:  # the tests share one roscore and one rospy client: a latched
-            instruction.unregister()  # instruction left here would start the next test's node at once
 
 
 def test_the_example_launch_file_starts_the_node_with_its_config_and_parameters(ros, tmp_path):
