@@ -15,21 +15,13 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 from numpy.typing import NDArray
 
+from tadreamer.report import views
 from tadreamer.report.plots import (
     MODE_COLOURS,
     UNOBSERVED_COLOUR,
     draw_unobserved_band,
     flag_runs,
     unobserved_handle,
-)
-from tadreamer.report.views import (
-    draw_map,
-    finish_view,
-    goal_handles,
-    mark_goals,
-    mark_start_end,
-    start_end_handles,
-    top_side_views,
 )
 from tadreamer.types import Event, Mode, ModeTimeline, Trajectory, Waypoints
 
@@ -223,8 +215,8 @@ def trajectory_views_figure(
     the views, off the data."""
     p = trajectory.position
     fig = Figure(figsize=(12, 5.4))
-    for ax, a, b, name in top_side_views(fig, bottom=0.24):
-        draw_map(ax, map_points, a, b, grey="0.6")
+    for ax, a, b, name in views.top_side_views(fig, bottom=0.24):
+        views.draw_map(ax, map_points, a, b, grey="0.6")
         draw_unobserved_band(ax, p[:, a], p[:, b], unobserved)
         ax.add_collection(_mode_lines(p[:, a], p[:, b], trajectory.modes))
         for run in flag_runs(imagined):  # over imagined geometry only: a dashed line along the path
@@ -242,9 +234,9 @@ def trajectory_views_figure(
             if event is not None:
                 marker, _ = _EVENTS[event]
                 ax.plot(p[i, a], p[i, b], marker, color="#d62728", ms=9, zorder=5)
-        mark_start_end(ax, p, a, b)
-        mark_goals(ax, goal, true_goal, a, b)
-        finish_view(ax, a, b, name)
+        views.mark_start_end(ax, p, a, b)
+        views.mark_goals(ax, goal, true_goal, a, b)
+        views.finish_view(ax, a, b, name)
     handles = [Line2D([], [], color=c, lw=2, label=m.value) for m, c in MODE_COLOURS.items()]
     if imagined is not None and imagined.any():
         handles.append(Line2D([], [], color="k", lw=1.2, ls=(0, (3, 3)), label="over imagined geometry only"))
@@ -253,10 +245,10 @@ def trajectory_views_figure(
     handles += [
         Line2D([], [], ls="", marker=m, color="#d62728", label=label) for m, label in _EVENTS.values()
     ]
-    handles += start_end_handles("planned end")
+    handles += views.start_end_handles("planned end")
     handles.append(Line2D([], [], ls="", marker="o", mfc="none", mec="#ff7f0e", label="calibrated waypoints"))
     if bounds is not None and waypoints is not None and len(bounds) == len(waypoints):
         handles.append(Line2D([], [], color="#ff7f0e", ls=":", lw=1, label="waypoint bound (uncertainty)"))
-    handles += goal_handles(goal, true_goal, "calibrated goal")
+    handles += views.goal_handles(goal, true_goal, "calibrated goal")
     fig.legend(handles=handles, loc="lower center", ncols=min(6, len(handles)), fontsize=8, frameon=False)
     return fig

@@ -16,16 +16,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from numpy.typing import NDArray
 
+from tadreamer.report import views
 from tadreamer.report.plots import MODE_COLOURS
-from tadreamer.report.views import (
-    draw_map,
-    finish_view,
-    goal_handles,
-    mark_goals,
-    mark_start_end,
-    start_end_handles,
-    top_side_views,
-)
 from tadreamer.types import Mode
 
 __all__ = ["Path3", "growth_figure", "mission_views_figure"]
@@ -93,8 +85,8 @@ def mission_views_figure(
     estimates, thick, by mode) and, in simulation, the true path (black dashed); the loop's goal
     (✕) and the true goal (★). The legend sits below the views, off the data."""
     fig = Figure(figsize=(12, 5.6))
-    for ax, a, b, name in top_side_views(fig, bottom=0.22):
-        draw_map(ax, map_points, a, b, grey="0.7")
+    for ax, a, b, name in views.top_side_views(fig, bottom=0.22):
+        views.draw_map(ax, map_points, a, b, grey="0.7")
         for plan in plans:
             p = plan.position
             if len(p) < 2:
@@ -111,11 +103,11 @@ def mission_views_figure(
             p = executed.position
             colours = [MODE_COLOURS[m] for m in executed.modes[:-1]]
             ax.add_collection(LineCollection(_segments(p, a, b), colors=colours, linewidths=3.0, zorder=3))
-            mark_start_end(ax, p, a, b)
+            views.mark_start_end(ax, p, a, b)
         if truth is not None and len(truth.position) >= 2:
             ax.plot(truth.position[:, a], truth.position[:, b], color="k", ls=(0, (3, 3)), lw=1.0, zorder=4)
-        mark_goals(ax, goal, true_goal, a, b)
-        finish_view(ax, a, b, name)
+        views.mark_goals(ax, goal, true_goal, a, b)
+        views.finish_view(ax, a, b, name)
     handles = [Line2D([], [], color=c, lw=3, label=f"executed, {m.value}") for m, c in MODE_COLOURS.items()]
     handles += [
         Line2D([], [], color=c, lw=1, alpha=0.55, label=f"planned, {m.value}")
@@ -123,7 +115,7 @@ def mission_views_figure(
     ]
     if truth is not None:
         handles.append(Line2D([], [], color="k", lw=1, ls=(0, (3, 3)), label="true path (simulation)"))
-    handles += start_end_handles("end")
-    handles += goal_handles(goal, true_goal, "the loop's goal")
+    handles += views.start_end_handles("end")
+    handles += views.goal_handles(goal, true_goal, "the loop's goal")
     fig.legend(handles=handles, loc="lower center", ncols=min(5, len(handles)), fontsize=8, frameon=False)
     return fig
