@@ -155,7 +155,8 @@ def simulated_mission(
     if run is not None:
         run.mkdir(parents=True, exist_ok=True)
     world.observe = observe_first  # type: ignore[method-assign]
-    result = run_mission(world, imaginer, sc.instruction, robot_for(sc), config, on_iteration=record)
+    robot = robot_for(sc, world.config)  # the planner keeps the world's tracking bounds clear too
+    result = run_mission(world, imaginer, sc.instruction, robot, config, on_iteration=record)
     checks, goal_error = judge(world, tolerance)
     if run is not None:
         truth = world.truth()
@@ -181,14 +182,19 @@ def simulated_mission(
     return result, checks, goal_error
 
 
-def robot_for(scenario: Any) -> Any:
-    """The scenario's robot (radius, ride height = camera height, body height), as the demo's."""
+def robot_for(scenario: Any, world: Any = None) -> Any:
+    """The scenario's robot (radius, ride height = camera height, body height), as the demo's;
+    with ``world`` (a :class:`~tadreamer.sim.world.SimWorldConfig`) its tracking bounds too
+    (``ground.tracking_error`` = the lateral error, ``air.tracking_error`` = the position error),
+    so that the plan keeps them clear (:mod:`tadreamer.planning.clearance`)."""
     from tadreamer.planning import robot_config_from_dict
 
     r = float(scenario.robot_radius)
-    return robot_config_from_dict(
-        {"radius": r, "ride_height": float(scenario.camera_height), "body_height": 2 * r}
-    )
+    data: dict[str, Any] = {"radius": r, "ride_height": float(scenario.camera_height), "body_height": 2 * r}
+    if world is not None:
+        data["ground"] = {"tracking_error": float(world.lateral_error_m)}
+        data["air"] = {"tracking_error": float(world.air_error_m)}
+    return robot_config_from_dict(data)
 
 
 def judge(world: Any, tolerance: float) -> tuple[dict[str, bool], float]:

@@ -13,6 +13,7 @@ import numpy as np
 
 from tadreamer.frames import FloatArray
 from tadreamer.planning.bspline import UniformBSpline
+from tadreamer.planning.clearance import body_clearance
 from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.types import Mode
@@ -26,8 +27,9 @@ def violation(
     """The worst hard-limit violation of a curve as (time s, badness), or None when it is clean.
 
     Dense samples (16 per knot and at most half a cell apart): a collision (closer than the
-    radius to an obstacle; in the air also to the terrain) has badness 1 + depth (m); a ground
-    curvature above κ_max where the planar speed is at least ``moving_speed``, κ/κ_max − 1.
+    radius plus the mode's tracking bound to an obstacle, :mod:`.clearance`; in the air also
+    to the terrain) has badness 1 + depth (m); a ground curvature above κ_max where the planar
+    speed is at least ``moving_speed``, κ/κ_max − 1.
     """
     n = len(spline.control_points)
     Q = spline.control_points
@@ -41,10 +43,11 @@ def violation(
         d, _ = world.esdf.query(P)
         h, _ = world.terrain.height_at(P)
         d = np.minimum(d, P[:, 2] - h)
-    bad = d < robot.radius - 1e-3
+    body = body_clearance(robot, mode)  # the radius and the tracking bound
+    bad = d < body - 1e-3
     if bad.any():
         i = int(np.argmin(d))
-        return float(t[i]), 1.0 + float(robot.radius - d[i])
+        return float(t[i]), 1.0 + float(body - d[i])
     if mode is Mode.GROUND:
         kappa = planar_curvature(V, A, robot.planner.moving_speed)
         i = int(np.argmax(kappa))

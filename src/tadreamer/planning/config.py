@@ -68,6 +68,12 @@ class GroundLimits:
     max_slope_deg: float = _param(25.0, doc="deg, steeper terrain cells are not traversable")
     max_roughness: float = _param(0.05, doc="m, RMS terrain residual over the footprint")
     max_step: float = _param(0.12, doc="m, points higher than this above the terrain are obstacles")
+    tracking_error: float = _param(
+        0.0,
+        strict=False,
+        doc="m, the tracking controller's bound on the body's lateral error while rolling: every "
+        "clearance the plan keeps from obstacles includes it (0: the robot follows the plan exactly)",
+    )
 
 
 @dataclass(frozen=True)
@@ -78,6 +84,12 @@ class AirLimits:
     max_acceleration: float = _param(2.0, doc="m/s²")
     max_yaw_rate: float = _param(1.0, doc="rad/s, limit of the smooth air yaw profile")
     min_flight_height: float = _param(0.8, doc="m, body centre above the terrain while flying")
+    tracking_error: float = _param(
+        0.0,
+        strict=False,
+        doc="m, the tracking controller's bound on the body's position error while flying: every "
+        "clearance the plan keeps from obstacles includes it (0: the robot follows the plan exactly)",
+    )
 
 
 @dataclass(frozen=True)

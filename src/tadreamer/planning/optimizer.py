@@ -22,6 +22,7 @@ from scipy.sparse import csr_matrix, vstack
 from tadreamer.frames import FloatArray
 from tadreamer.planning import costs
 from tadreamer.planning.bspline import basis_matrices, jerk_matrix
+from tadreamer.planning.clearance import safe_clearance
 from tadreamer.planning.config import RobotConfig, StoppingCriteria
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.types import Mode
@@ -102,7 +103,7 @@ class PieceProblem:
         A = c["B2"] @ Q / dt**2
         ground = self.mode is Mode.GROUND
         lim = self.robot.ground if ground else self.robot.air
-        safe = self.robot.radius + self.robot.planner.safety_margin
+        safe = safe_clearance(self.robot, self.mode)
         out: dict[str, tuple[float, FloatArray]] = {}
 
         def add(name: str, weight: float, cost: float, gP=None, gV=None, gA=None) -> None:
@@ -178,7 +179,7 @@ class PieceProblem:
         P, V, A = S[:m], S[m : 2 * m], S[2 * m :]
         ground = self.mode is Mode.GROUND
         lim = self.robot.ground if ground else self.robot.air
-        safe = self.robot.radius + self.robot.planner.safety_margin
+        safe = safe_clearance(self.robot, self.mode)
         gS = np.empty_like(S)
         gP, gV, gA = gS[:m], gS[m : 2 * m], gS[2 * m :]
         HQ = c["Hs"] @ Q  # smoothness: ∫|jerk|² dt = Σ Qᵀ (D3ᵀD3 / Δt⁵) Q per coordinate

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from tadreamer.frames import FloatArray
+from tadreamer.planning.clearance import body_clearance
 from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.mapping import PlanningMap
 from tadreamer.planning.search import air_checker, ground_checker
@@ -76,10 +77,10 @@ def _thin(poly: FloatArray, spacing: float) -> FloatArray:
 
 
 def _free(world: PlanningMap, piece: Piece, robot: RobotConfig, poly: FloatArray) -> bool:
-    """Every point of ``poly`` (sampled at half a cell) is at least the radius from obstacles
-    (in the air also high enough, as the air guide's check)."""
+    """Every point of ``poly`` (sampled at half a cell) is at least the radius (and the tracking
+    bound) from obstacles (in the air also high enough, as the air guide's check)."""
     opts = robot.planner
-    clearance = robot.radius
+    clearance = body_clearance(robot, piece.mode)
     if piece.kind is PieceKind.GROUND:
         check = ground_checker(world, clearance)
     else:
