@@ -46,6 +46,7 @@ from tadreamer.calibration import Calibration, CalibrationOptions
 from tadreamer.errors import TadreamerError, ValidationError
 from tadreamer.frames import FloatArray, Frame, invert_transform, transform_points
 from tadreamer.mission.config import MissionConfig
+from tadreamer.mission.floor import plan_with_seen_floor
 from tadreamer.mission.look import look_target, look_toward
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
 from tadreamer.mission.recalibrate import Recalibration, recalibrate
@@ -396,7 +397,8 @@ def run_mission(
             )
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
-        result, error, covered = _plan(recent, remaining, imagined_world, robot, cfg, mode_cmd, command)
+        args = (recent, remaining, imagined_world, robot, cfg, mode_cmd, command, notes)
+        result, error, covered = _plan(*args)
         if result is not None:
             whole_route = covered == len(remaining)
         if result is not None and covered < len(remaining):
@@ -551,6 +553,7 @@ def _plan(
     cfg: MissionConfig,
     mode: Mode,
     warm: Trajectory | None = None,
+    notes: list[str] | None = None,
 ) -> tuple[PlanResult | None, str | None, int]:
     """Plan through ``waypoints`` on the measured map (with its viewpoints and the calibrated
     imagination). When the whole rest of the route cannot be planned yet (it runs beyond what is
@@ -558,7 +561,9 @@ def _plan(
     from there (the closed loop only: the open loop plans the whole route or nothing). Returns the
     plan (None, with the first failure's message, when none worked) and how
     many of the waypoints it covers. ``warm``: the trajectory being executed, the replan's warm
-    start (the planner follows it where it still fits)."""
+    start (the planner follows it where it still fits). In the closed loop a failed plan is tried
+    once more with the floor the rays saw empty above (:func:`~tadreamer.mission.floor.seen_floor`;
+    its note goes to ``notes``)."""
     n = len(waypoints)
     first_error: str | None = None
     tried: list[str] = []
@@ -573,6 +578,9 @@ def _plan(
                 start=wps[0].position if mode is Mode.GROUND else None,
                 imagined=imagined,
             )
+            if cfg.loop == "closed":  # a failed plan is tried again on the floor seen empty above
+                args = (world_map, measured, wps, imagined, robot, cfg.modes, mode, warm, notes)
+                return plan_with_seen_floor(*args), first_error, count
             return plan(world_map, wps, robot, modes=cfg.modes, warm_start=warm), first_error, count
         except TadreamerError as exc:
             first_error = first_error or str(exc)
