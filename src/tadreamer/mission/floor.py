@@ -72,7 +72,7 @@ def seen_floor(
         if len(pts):
             idx = grid.index(pts)
             measured[idx[:, 0], idx[:, 1]] = True
-    cand = near.reshape(grid.shape) & ~measured
+    cand = near.reshape(grid.shape) & ~measured & ~world.terrain.observed  # (observed: the start's footprint)
     if not cand.any():
         return none, None
     where = "(" + ", ".join(f"{v:.2f}" for v in world.to_world(here[0])[:2]) + ")"
