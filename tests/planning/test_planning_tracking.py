@@ -53,5 +53,8 @@ def test_the_clearances_add_each_mode_s_bound():
     )
     assert body_clearance(robot, Mode.GROUND) == pytest.approx(0.25)
     assert body_clearance(robot, Mode.AIR) == pytest.approx(0.28)
-    assert safe_clearance(robot, Mode.AIR) == pytest.approx(0.28 + robot.planner.safety_margin)
+    # the optimiser's aim: the radius plus the larger of the safety margin (0.1) and the bound
+    assert safe_clearance(robot, Mode.AIR) == pytest.approx(0.3)
+    wide = robot_config_from_dict({"radius": 0.2, "air": {"tracking_error": 0.15}})
+    assert safe_clearance(wide, Mode.AIR) == pytest.approx(0.35)
     assert body_clearance(RobotConfig(), Mode.AIR) == RobotConfig().radius  # default: no bound

@@ -3,9 +3,13 @@
 A robot follows its plan within a bound (``ground.tracking_error`` across the heading while
 rolling, ``air.tracking_error`` in position while flying: the sim world's tracking model states
 5 cm and 8 cm), so a path that keeps only the radius from an obstacle lets the executed body touch
-it. The hard check, the optimiser's clearance cost and the guides' searches all use these two
-numbers, so a plan keeps the bound as well; with both bounds 0 (the default) they are the radius
-and the radius plus the safety margin, as before.
+it (red-box-1+box seed 3 passed the box that arrived at the bare radius plus 3 cm, and the 5 cm
+tracking error took the body to 0.19 m of it). :func:`body_clearance`, the radius plus the bound,
+is what the hard check demands of every sample, and what the guides' searches and the warm
+start's check fall back to through a tight passage; :func:`safe_clearance`, what the optimiser
+aims at, is the radius plus the larger of the safety margin and the bound (the default margin,
+0.1 m, already covers the sim's bounds, so the plans it made stay as they were wherever they kept
+the bound). With both bounds 0 (the default) everything is as before.
 """
 
 from __future__ import annotations
@@ -28,6 +32,6 @@ def body_clearance(robot: RobotConfig, mode: Mode) -> float:
 
 
 def safe_clearance(robot: RobotConfig, mode: Mode) -> float:
-    """The distance (m) the optimiser aims to keep in ``mode``: :func:`body_clearance` plus the
-    planner's safety margin."""
-    return body_clearance(robot, mode) + float(robot.planner.safety_margin)
+    """The distance (m) the optimiser aims to keep in ``mode``: the radius plus the larger of the
+    planner's safety margin and the tracking bound."""
+    return float(robot.radius) + max(float(robot.planner.safety_margin), tracking_error(robot, mode))

@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import connected_components
 
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray
-from tadreamer.planning.clearance import body_clearance
+from tadreamer.planning.clearance import body_clearance, safe_clearance
 from tadreamer.planning.config import RobotConfig
 from tadreamer.planning.diagnose import explain_air_block, explain_ground_block, explain_ground_cell
 from tadreamer.planning.errors import PlanningInfeasibleError
@@ -480,10 +480,10 @@ def ground_leg(world: PlanningMap, a: FloatArray, b: FloatArray, robot: RobotCon
     searched path (at radius + safety margin, or at the bare radius through a tight passage)."""
     opts = robot.planner
     body = body_clearance(robot, Mode.GROUND)  # the radius and the tracking bound
-    check = ground_checker(world, body + 0.5 * opts.safety_margin)
+    check = ground_checker(world, max(robot.radius + 0.5 * opts.safety_margin, body))
     if np.linalg.norm(b - a) < 1e-9 or straight_leg_free(a, b, check, 0.5 * world.terrain.grid.resolution):
         return np.vstack([a, b])
-    xy = ground_path(world, a, b, body + opts.safety_margin)
+    xy = ground_path(world, a, b, safe_clearance(robot, Mode.GROUND))
     if xy is None:
         xy = ground_path(world, a, b, body)
     if xy is None:
@@ -503,7 +503,7 @@ def guide_path(world: PlanningMap, piece: Piece, robot: RobotConfig) -> tuple[Fl
     ground = piece.kind is PieceKind.GROUND
     opts = robot.planner
     body = body_clearance(robot, Mode.AIR)  # the radius and the tracking bound
-    clearance = body + 0.5 * opts.safety_margin
+    clearance = max(robot.radius + 0.5 * opts.safety_margin, body)
     min_h = robot.air.min_flight_height - opts.air_search_resolution
     check = air_checker(world, clearance, min(min_h, robot.takeoff_height - opts.air_search_resolution))
     step = 0.5 * world.terrain.grid.resolution
@@ -520,7 +520,7 @@ def guide_path(world: PlanningMap, piece: Piece, robot: RobotConfig) -> tuple[Fl
             leg = b[None]
         else:
             min_h = min(robot.air.min_flight_height, robot.takeoff_height)
-            path = air_path(world, a, b, body + opts.safety_margin, min_h, opts.air_search_resolution)
+            path = air_path(world, a, b, safe_clearance(robot, Mode.AIR), min_h, opts.air_search_resolution)
             if path is None:  # only a tight passage: plan it at the bare radius (and tracking bound)
                 path = air_path(world, a, b, body, min_h, opts.air_search_resolution)
             if path is None:
