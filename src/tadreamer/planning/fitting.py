@@ -135,7 +135,9 @@ def _fit_guide(ctx: FitContext, span: GuideSpan) -> list[PieceFit]:
     if result is not None:
         return [result]
     first, second = span.split_near(where)
-    return _fit_guide(ctx, first) + _fit_guide(ctx, second)
+    # a half between repeated vertices has no length (nothing to fit; its time allocation divided
+    # by zero): the robot stops at the split all the same. Each half has fewer vertices, so this ends.
+    return [fit for half in (first, second) if half.length > 1e-9 for fit in _fit_guide(ctx, half)]
 
 
 def optimisation_rounds(robot: RobotConfig) -> tuple[tuple[CostWeights, StoppingCriteria], ...]:
