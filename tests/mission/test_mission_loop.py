@@ -35,12 +35,9 @@ def test_the_open_loop_misses_the_goal_and_the_closed_loop_recalibrates_on_the_w
     assert hows[0] == "cold" and "warm" in hows[1:]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known miss since the planner's own L-BFGS (issue 23): the loop lands 1.1 m short of the stop, on "
-    "floor no frame saw under the hover point, and finds no ground path on (docs/mission.md, issue 20)",
-)
 def test_the_closed_loop_reaches_the_goal_the_open_loop_misses(red_box_2):
+    # it lands on measured floor short of the stop (the floor under its hover was in no frame)
+    # and rolls on over the ToF's blind ring, floor seen empty above (mission.floor)
     closed_result, closed_checks, closed_error = red_box_2["closed"]
     assert all(closed_checks.values()) and closed_error < 0.5
     assert closed_result.reached
