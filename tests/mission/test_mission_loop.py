@@ -36,8 +36,8 @@ def test_the_open_loop_misses_the_goal_and_the_closed_loop_recalibrates_on_the_w
 
 
 def test_the_closed_loop_reaches_the_goal_the_open_loop_misses(red_box_2):
-    # it lands on measured floor short of the stop (the floor under its hover was in no frame)
-    # and rolls on over the ToF's blind ring, floor seen empty above (mission.floor)
+    # it lands on measured floor 1.2-1.3 m from the stop (the floor under its hover was in no
+    # frame) and rolls there (docs/mission.md, known misses: the blind ring in front of it)
     closed_result, closed_checks, closed_error = red_box_2["closed"]
     assert all(closed_checks.values()) and closed_error < 0.5
     assert closed_result.reached
