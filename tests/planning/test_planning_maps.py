@@ -87,3 +87,17 @@ def test_band_field_blocks_the_wall_but_not_the_floor(wall_map):
     probe = wall_map.to_local(np.array([[3.0, 3.0], [-0.5, -0.5]]))
     on_floor, off_map = t.cell_values(t.traversable_terrain, probe)
     assert on_floor and not off_map  # the robot never rolls off the scanned extent
+
+
+def test_the_ball_dilation_through_the_edt_is_binary_dilation(rng):
+    """The imagined obstacles' margin (a ball of k voxels) through the truncated EDT gives the
+    voxels ``ndimage.binary_dilation`` with that ball gives, at the array's borders too."""
+    from tadreamer.planning.mapping import dilate_ball
+
+    for _ in range(20):
+        shape = tuple(int(n) for n in rng.integers(1, 50, 3))
+        mask = rng.random(shape) < rng.choice([0.0005, 0.005, 0.05])
+        k = int(rng.integers(1, 6))
+        r = np.arange(-k, k + 1)
+        ball = (r[:, None, None] ** 2 + r[None, :, None] ** 2 + r[None, None, :] ** 2) <= k * k
+        assert np.array_equal(dilate_ball(mask, k), ndimage.binary_dilation(mask, structure=ball))

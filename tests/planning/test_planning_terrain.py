@@ -110,3 +110,28 @@ def test_isprs_airborne_ground_filter_and_a_mission(shared_data):
             h = np.median(pts[truth][ref_tree.query(p[:2], k=5)[1], 2])
             z = obstacles[idx, 2]
             assert not np.any((z > h + robot.ground.max_step) & (z < p[2] + robot.body_height / 2))
+
+
+def test_the_moment_sampler_is_map_coordinates_to_the_bit(rng):
+    """The pyramid's bilinear sampler (one gather per corner for all moments) gives what
+    ``ndimage.map_coordinates(order=1, mode="nearest")`` gave, bit for bit, at the grid's edges
+    and beyond them (fine cells past the last block), on one-block axes too."""
+    from tadreamer.planning.terrain import _linear_weights, bilinear_nearest
+
+    for trial in range(60):
+        blocks = (int(rng.integers(1, 30)), int(rng.integers(1, 30)))
+        block = int(rng.choice([2, 4, 8]))
+        n_values = int(rng.integers(1, 7))
+        values = [rng.normal(size=blocks) * 10.0 ** rng.integers(-3, 4) for _ in range(n_values)]
+        if trial % 3 == 0:
+            values = [np.where(rng.random(blocks) < 0.5, 0.0, v) for v in values]
+        fine = tuple(b * block + int(rng.integers(0, block)) for b in blocks)
+        fi, fj = np.divmod(np.arange(fine[0] * fine[1]), fine[1])
+        pick = rng.random(len(fi)) < 0.5
+        fi, fj = fi[pick], fj[pick]
+        coords = np.stack([(fi + 0.5) / block - 0.5, (fj + 0.5) / block - 0.5])
+        want = [ndimage.map_coordinates(v, coords, order=1, mode="nearest") for v in values]
+        ax = _linear_weights(coords[0], blocks[0])
+        ay = _linear_weights(coords[1], blocks[1])
+        for w, g in zip(want, bilinear_nearest(values, ax, ay), strict=True):
+            assert np.array_equal(w.view(np.int64), np.ascontiguousarray(g).view(np.int64))

@@ -9,7 +9,7 @@ a new one, so each iteration's record keeps the map it planned on.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,7 +42,10 @@ class MapUpdate:
 class MeasuredMap:
     """Voxelised measured points in ``world``: ``points`` (N, 3), ``viewpoint`` (N,) index into
     ``viewpoints`` (K, 3) (the sensor origins), ``seen`` (N,) the update each was last seen in;
-    ``voxel`` (m) and ``max_points`` as built; ``updates`` counts the frames added."""
+    ``voxel`` (m) and ``max_points`` as built; ``updates`` counts the frames added.
+    ``keys_sorted`` (N,) the points' voxel keys ascending and ``key_order`` (N,) the point of
+    each: kept by :meth:`add` so the next update merges instead of sorting the map (None: made
+    when needed)."""
 
     voxel: float
     max_points: int
@@ -51,6 +54,8 @@ class MeasuredMap:
     seen: NDArray[np.int64]
     viewpoints: FloatArray
     updates: int = 0
+    keys_sorted: NDArray[np.int64] | None = field(default=None, repr=False)
+    key_order: NDArray[np.int64] | None = field(default=None, repr=False)
 
     @classmethod
     def empty(cls, voxel: float = 0.05, max_points: int = 200_000) -> MeasuredMap:
@@ -65,30 +70,80 @@ class MeasuredMap:
         return len(self.points)
 
     def add(self, points_world: FloatArray, origin: FloatArray) -> tuple[MeasuredMap, MapUpdate]:
-        """This map with the returns ``points_world`` (M, 3) measured from ``origin`` (3,) added."""
+        """This map with the returns ``points_world`` (M, 3) measured from ``origin`` (3,) added.
+
+        The map's points in the order they were last measured: those the frame did not touch as
+        they were, then the frame's latest return per voxel in its order. The work is a sort of
+        the frame and merges with the map's sorted keys (kept from the last update), not a sort
+        of the whole map: O(M log M + N)."""
         new = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
         new = new[np.isfinite(new).all(axis=1)]
         stamp = self.updates + 1
         vps = np.vstack([self.viewpoints, np.asarray(origin, dtype=np.float64).reshape(1, 3)])
-        allp = np.vstack([self.points, new])
-        vidx = np.concatenate([self.viewpoint, np.full(len(new), len(vps) - 1, dtype=np.int64)])
-        seen = np.concatenate([self.seen, np.full(len(new), stamp, dtype=np.int64)])
-        keys = self._keys(allp)
-        # the latest point per voxel: unique over the reversed order keeps the last occurrence
-        _, first_rev = np.unique(keys[::-1], return_index=True)
-        keep = np.sort(len(keys) - 1 - first_rev)
-        new_voxels = len(keep) - len(self.points)  # the map held one point per voxel already
+        n_old = len(self.points)
+        knew = self._keys(new)
+        # the latest return per voxel of the frame: unique over the reversed order keeps the last
+        uk, first_rev = np.unique(knew[::-1], return_index=True)
+        last = len(knew) - 1 - first_rev  # (U,) index into ``new``, in key order like ``uk``
+        ks, order = self._sorted_keys()
+        hit = np.zeros(len(uk), dtype=bool)
+        pos = np.searchsorted(ks, uk)
+        if n_old:
+            hit = ks[np.minimum(pos, n_old - 1)] == uk
+        old_keep = np.ones(n_old, dtype=bool)
+        old_keep[order[pos[hit]]] = False  # a voxel the frame measured again holds its new return
+        new_rank = np.empty(len(uk), dtype=np.int64)  # each new voxel's place among the frame's
+        new_rank[np.argsort(last, kind="stable")] = np.arange(len(uk))
+        new_voxels = int(old_keep.sum()) + len(uk) - n_old  # the map held one point per voxel already
+        seen_all = np.concatenate([self.seen[old_keep], np.full(len(uk), stamp, dtype=np.int64)])
         dropped = 0
-        if len(keep) > self.max_points:
-            order = np.argsort(-seen[keep], kind="stable")  # most recently seen first
-            dropped = len(keep) - self.max_points
-            keep = np.sort(keep[order[: self.max_points]])
-        points, vidx, seen = allp[keep], vidx[keep], seen[keep]
-        used, vidx = np.unique(vidx, return_inverse=True)  # drop viewpoints no point refers to
+        survive = np.ones(len(seen_all), dtype=bool)
+        if len(seen_all) > self.max_points:
+            dropped = len(seen_all) - self.max_points
+            survive = _most_recent(seen_all, self.max_points)
+        n_kept_old = int(old_keep.sum())
+        old_surv, new_surv = survive[:n_kept_old], survive[n_kept_old:]
+        old_idx = np.flatnonzero(old_keep)[old_surv]
+        new_sorted_idx = np.sort(last)[new_surv]
+        points = np.concatenate([self.points[old_idx], new[new_sorted_idx]])
+        vidx = np.concatenate(
+            [self.viewpoint[old_idx], np.full(len(new_sorted_idx), len(vps) - 1, dtype=np.int64)]
+        )
+        seen = seen_all[survive]
+        # the sorted keys of the grown map: the old ones that stay, merged with the frame's
+        place = np.full(n_old, -1, dtype=np.int64)
+        place[old_idx] = np.arange(len(old_idx))
+        stay = place[order] >= 0
+        ks_old, order_old = ks[stay], place[order[stay]]
+        new_place = np.cumsum(new_surv) - 1 + len(old_idx)  # grown-map index per frame voxel (rank order)
+        in_map = new_surv[new_rank]  # per key of ``uk``
+        at = np.searchsorted(ks_old, uk[in_map])
+        keys_sorted = np.insert(ks_old, at, uk[in_map])
+        key_order = np.insert(order_old, at, new_place[new_rank[in_map]])
+        # drop viewpoints no point refers to (ascending, as np.unique would renumber them)
+        used = np.flatnonzero(np.bincount(vidx, minlength=len(vps)))
+        renumber = np.zeros(len(vps), dtype=np.int64)
+        renumber[used] = np.arange(len(used))
         grown = MeasuredMap(
-            self.voxel, self.max_points, points, vidx.astype(np.int64), seen, vps[used], stamp
+            self.voxel,
+            self.max_points,
+            points,
+            renumber[vidx],
+            seen,
+            vps[used],
+            stamp,
+            keys_sorted,
+            key_order,
         )
         return grown, MapUpdate(len(new), new_voxels, dropped, len(points))
+
+    def _sorted_keys(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The points' voxel keys in ascending order and, per key, the index of its point."""
+        if self.keys_sorted is not None and self.key_order is not None:
+            return self.keys_sorted, self.key_order
+        keys = self._keys(self.points)
+        order = np.argsort(keys, kind="stable")
+        return keys[order], order
 
     def recent(self, updates: int) -> MeasuredMap:
         """The voxels seen in the last ``updates`` frames: what the robot measured lately, from
@@ -119,3 +174,14 @@ class MeasuredMap:
         if len(idx) and (idx.min() < 0 or idx.max() >= (1 << _AXIS_BITS)):
             raise ValidationError(f"map points lie beyond ±{_AXIS_HALF * self.voxel:.0f} m of the origin")
         return (idx[:, 0] << (2 * _AXIS_BITS)) | (idx[:, 1] << _AXIS_BITS) | idx[:, 2]
+
+
+def _most_recent(seen: NDArray[np.int64], count: int) -> NDArray[np.bool_]:
+    """Which of the voxels (N,) to keep: the ``count`` seen most recently, among voxels seen in
+    the same update the earlier ones (a stable sort by descending ``seen``, by counting)."""
+    per = np.bincount(seen)
+    at_least = np.cumsum(per[::-1])[::-1]  # voxels seen in update s or later
+    s_star = int(np.flatnonzero(at_least >= count)[-1])
+    above = seen > s_star
+    tie = seen == s_star
+    return above | (tie & (np.cumsum(tie) <= count - int(above.sum())))

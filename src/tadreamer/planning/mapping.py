@@ -30,6 +30,7 @@ from tadreamer.planning.esdf import (
     build_band_field,
     build_distance_field,
     obstacle_occupancy,
+    truncated_squared_edt,
 )
 from tadreamer.planning.grid import Grid
 from tadreamer.planning.terrain import SOURCE_IMAGINED, TerrainMap, build_terrain, classify_ground
@@ -45,6 +46,8 @@ LOCAL_ORIGIN_ABOVE_M = 1.0e4
 FOOTPRINT_CHECK_M = 1.0
 #: The 2-D terrain layers cost about as much memory per cell as this many voxels.
 CELL_VOXELS = 50
+#: Largest ball radius (voxels) :func:`dilate_ball` grows through the truncated EDT (its uint16 range).
+MAX_EDT_DILATION = 120
 
 
 class MapTooLargeError(ValidationError):
@@ -437,14 +440,22 @@ def _imagined_occupancy(
     occ = obstacle_occupancy(grid, obstacles, terrain, robot)
     k = math.ceil(robot.planner.imagined_margin / grid.resolution - 1e-9)
     if k > 0 and occ.any():
-        r = np.arange(-k, k + 1)
-        ball = (r[:, None, None] ** 2 + r[None, :, None] ** 2 + r[None, None, :] ** 2) <= k * k
-        used = [np.flatnonzero(occ.any(axis=tuple(b for b in range(3) if b != a))) for a in range(3)]
-        box = tuple(
-            slice(max(int(u[0]) - k, 0), min(int(u[-1]) + k + 1, n))
-            for u, n in zip(used, grid.shape, strict=True)
-        )
-        occ[box] = ndimage.binary_dilation(occ[box], structure=ball)
+        occ = dilate_ball(occ, k)
     if seen_free is not None:
         occ &= ~seen_free
     return occ
+
+
+def dilate_ball(mask: NDArray[np.bool_], k: int) -> NDArray[np.bool_]:
+    """``mask`` (nx, ny, nz) grown by a ball of ``k`` voxels: the voxels whose centre lies within
+    ``k`` voxel edges of a True one's (``ndimage.binary_dilation`` with that ball, outside False).
+
+    The squared distances are integers, exact in the truncated EDT (:func:`truncated_squared_edt`
+    is exact up to its truncation), so the threshold gives the dilation's voxels exactly, at the
+    cost of a few shifted minima per tile instead of one pass per ball offset (a 3-voxel ball has
+    123 of them)."""
+    if k > MAX_EDT_DILATION:  # beyond the EDT's uint16 range: the plain dilation
+        r = np.arange(-k, k + 1)
+        ball = (r[:, None, None] ** 2 + r[None, :, None] ** 2 + r[None, None, :] ** 2) <= k * k
+        return ndimage.binary_dilation(mask, structure=ball)
+    return truncated_squared_edt(mask, k) <= k * k

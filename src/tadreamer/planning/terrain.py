@@ -278,8 +278,53 @@ class _Scale:
             if len(fine_i) == self.moment(0).size:  # every cell, in order: no gather
                 return [self.moment(k).reshape(-1) for k in which]
             return [self.moment(k)[fine_i, fine_j] for k in which]
-        coords = np.stack([(fine_i + 0.5) / self.block - 0.5, (fine_j + 0.5) / self.block - 0.5])
-        return [ndimage.map_coordinates(self.moment(k), coords, order=1, mode="nearest") for k in which]
+        moments = [self.moment(k) for k in which]
+        ax, ay = (self._axis(f, n) for f, n in zip((fine_i, fine_j), moments[0].shape, strict=True))
+        return bilinear_nearest(moments, ax, ay)
+
+    def _axis(self, fine: NDArray[np.int64], n: int) -> Axis:
+        """:func:`_linear_weights` of the fine cells' centres along one axis, computed once per
+        fine index (the same arithmetic per element) and gathered."""
+        if len(fine) == 0:
+            return _linear_weights(np.zeros(0), n)
+        per = _linear_weights((np.arange(int(fine.max()) + 1) + 0.5) / self.block - 0.5, n)
+        return tuple(a[fine] for a in per)  # type: ignore[return-value]
+
+
+Axis = tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]
+
+
+def _linear_weights(coord: FloatArray, n: int) -> Axis:
+    """Per coordinate (N,) along an axis of ``n`` samples: the two sample indices and their
+    weights of order-1 interpolation with the border sample repeated, in the arithmetic of
+    scipy's ``ndimage.map_coordinates(order=1, mode="nearest")`` (w₀ = 1 − frac, w₁ = 1 − w₀,
+    indices clamped into the array), so :func:`bilinear_nearest` gives its values to the bit
+    (``tests/planning/test_planning_terrain.py`` compares them)."""
+    start = np.floor(coord)
+    w0 = 1.0 - (coord - start)
+    w1 = 1.0 - w0
+    i0 = np.clip(start.astype(np.int64), 0, n - 1)
+    i1 = np.clip(start.astype(np.int64) + 1, 0, n - 1)
+    return i0, i1, w0, w1
+
+
+def bilinear_nearest(values: list[FloatArray], ax: Axis, ay: Axis) -> list[FloatArray]:
+    """Each (nx, ny) array of ``values`` interpolated at the points whose axis indices and
+    weights are ``ax``, ``ay`` (:func:`_linear_weights`): the corners summed in
+    ``map_coordinates``' order, ((v·wx)·wy) from (0, 0) to (1, 1), one gather per corner for all
+    arrays at once (the C routine walks them one array and one point at a time)."""
+    (x0, x1, wx0, wx1), (y0, y1, wy0, wy1) = ax, ay
+    ny = values[0].shape[1]
+    flat = np.stack([v.reshape(-1) for v in values])  # (K, nx·ny): one row per array
+    t = np.zeros((len(values), len(x0)))
+    for xi, wx in ((x0, wx0), (x1, wx1)):
+        base = xi * ny
+        for yi, wy in ((y0, wy0), (y1, wy1)):
+            c = np.take(flat, base + yi, axis=1)
+            c *= wx
+            c *= wy
+            t += c
+    return list(t)
 
 
 def _scales(base: list[FloatArray], sigma_cells: float, res: float, max_sigma: float) -> Iterator[_Scale]:

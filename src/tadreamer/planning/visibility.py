@@ -98,7 +98,9 @@ def carve_free(
     keep = n > 0
     o, d, length, n = o[keep], d[keep], length[keep], n[keep]
     unit = d / np.maximum(length, 1e-12)[:, None]
-    origin = np.asarray(grid.origin)
+    # per axis, contiguous: the same elementwise arithmetic as on (N, 3) rows, fewer temporaries
+    o_ax = [np.ascontiguousarray(o[:, a]) for a in range(3)]
+    u_ax = [np.ascontiguousarray(unit[:, a]) for a in range(3)]
     flat_free = free.reshape(-1)
     bounds = np.concatenate([[0], np.cumsum(n)])
     start = 0
@@ -107,11 +109,18 @@ def carve_free(
         stop = max(stop, start + 1)
         counts = n[start:stop]
         ray = np.repeat(np.arange(start, stop), counts)
-        k = np.arange(int(counts.sum())) - np.repeat(bounds[start:stop] - bounds[start], counts)
-        q = o[ray] + unit[ray] * (k * step)[:, None]
-        idx = np.floor((q - origin) / res).astype(np.int64)
-        inside = np.all((idx >= 0) & (idx < shape), axis=1)
-        flat_free[np.ravel_multi_index(tuple(idx[inside].T), grid.shape)] = True
+        along = (np.arange(int(counts.sum())) - np.repeat(bounds[start:stop] - bounds[start], counts)) * step
+        flat = np.zeros(len(ray), dtype=np.int64)
+        inside = np.ones(len(ray), dtype=bool)
+        for a in range(3):
+            q = o_ax[a][ray] + u_ax[a][ray] * along
+            q -= grid.origin[a]
+            q /= res
+            i = np.floor(q).astype(np.int64)
+            inside &= (i >= 0) & (i < shape[a])
+            flat *= int(shape[a])
+            flat += i
+        flat_free[flat[inside]] = True
         start = stop
     return free
 
