@@ -265,6 +265,15 @@ class _Scale:
         return self._filtered[k]
 
     @property
+    def reach(self) -> int:
+        """Fine cells (chessboard distance) within which every point a sampled moment sums lies:
+        the Gaussian's truncated radius (``int(3 s + 0.5)`` blocks, as ndimage takes it), the two
+        bilinear corners and the blocks' own extent. A cell with no point this near samples a
+        count of exactly 0 (sums and products of zeros), so it cannot be fitted at this scale."""
+        r = int(3.0 * self.s_cells + 0.5)
+        return r if self.block == 1 else (r + 3) * self.block
+
+    @property
     def support_scale(self) -> float:
         """Cells (of the block grid) a Gaussian-weighted count covers: 2π s²."""
         return 2.0 * math.pi * self.s_cells**2
@@ -388,9 +397,12 @@ def fit_local_planes(
     fine_i, fine_j = np.divmod(np.arange(nx * ny), ny)
     sigma_cells = max(sigma / res, 0.5)
     remaining = np.arange(nx * ny)
+    gap = _cells_to_points(base[0])
     for scale in _scales(base, sigma_cells, res, max_sigma):
         if not len(remaining):
             break
+        rest = remaining  # the unfitted cells; those with points within the scale's reach are tried
+        remaining = rest[gap[rest] <= scale.reach]
         ri, rj = fine_i[remaining], fine_j[remaining]
         n, sx, sy = scale.sample([0, 1, 2], ri, rj)
         s_m = scale.sigma_m
@@ -420,10 +432,22 @@ def fit_local_planes(
         out_g[cells, 0] = gx[ok]
         out_g[cells, 1] = gy[ok]
         level[cells] = scale.level
-        done = np.zeros(len(remaining), dtype=bool)
-        done[np.flatnonzero(cand)[ok]] = True
-        remaining = remaining[~done]
+        done = np.zeros(nx * ny, dtype=bool)
+        done[cells] = True
+        remaining = rest[~done[rest]]
     return result()
+
+
+def _cells_to_points(count: FloatArray) -> NDArray[np.int64]:
+    """Per cell (flat, nx·ny) the chessboard distance (cells) to the nearest cell holding points
+    (``count`` > 0): a scale need not sample cells beyond its :attr:`_Scale.reach`."""
+    has = count > 0
+    if has.all():
+        return np.zeros(count.size, dtype=np.int64)
+    if not has.any():
+        return np.full(count.size, np.iinfo(np.int64).max)
+    d = ndimage.distance_transform_cdt(~has, metric="chessboard")
+    return np.asarray(d, dtype=np.int64).reshape(-1)
 
 
 def local_rms(
@@ -438,13 +462,19 @@ def local_rms(
     base = _cell_moments(points, grid, [None, residual * residual])
     fine_i, fine_j = np.divmod(np.arange(nx * ny), ny)
     remaining = np.arange(nx * ny)
+    # with min_support > 0 a cell beyond a scale's reach (count 0) is not ok there: skip it
+    gap = _cells_to_points(base[0]) if min_support > 0 else np.zeros(nx * ny, dtype=np.int64)
     for scale in _scales(base, max(sigma / grid.resolution, 0.5), grid.resolution, max_sigma):
         if not len(remaining):
             break
-        n, e2 = scale.sample([0, 1], fine_i[remaining], fine_j[remaining])
+        near = gap[remaining] <= scale.reach
+        look = remaining[near]
+        n, e2 = scale.sample([0, 1], fine_i[look], fine_j[look])
         ok = n * scale.support_scale >= min_support
-        out[remaining[ok]] = np.sqrt(e2[ok] / n[ok])
-        remaining = remaining[~ok]
+        out[look[ok]] = np.sqrt(e2[ok] / n[ok])
+        done = np.zeros(len(remaining), dtype=bool)
+        done[np.flatnonzero(near)[ok]] = True
+        remaining = remaining[~done]
     return out.reshape(grid.shape)
 
 
