@@ -135,3 +135,26 @@ def test_the_moment_sampler_is_map_coordinates_to_the_bit(rng):
         ay = _linear_weights(coords[1], blocks[1])
         for w, g in zip(want, bilinear_nearest(values, ax, ay), strict=True):
             assert np.array_equal(w.view(np.int64), np.ascontiguousarray(g).view(np.int64))
+
+
+def test_skipping_cells_beyond_a_scales_reach_changes_no_fit(rng, monkeypatch):
+    """Plane fits and roughness sample, per scale, only cells with points within its reach: the
+    same heights, gradients, levels and roughness as trying every unfitted cell at every scale,
+    bit for bit, on sparse clumps with wide gaps (where most cells are never fitted)."""
+    import tadreamer.planning.terrain as terrain
+
+    centres = rng.uniform(0.0, 30.0, size=(6, 2))
+    xy = np.concatenate([c + rng.normal(0.0, 0.4, size=(150, 2)) for c in centres])
+    pts = np.column_stack([xy, 0.1 * xy[:, 0] + rng.normal(0.0, 0.02, len(xy))])
+    grid = Grid((-2.0, -2.0), 0.1, (340, 340))
+    residual = rng.normal(0.0, 0.03, len(pts))
+    fast = fit_local_planes(pts, grid, 0.15, 2.0, 6.0)
+    # a tiny support: any nonzero count is enough, so a reach too short would show
+    fast_rms = terrain.local_rms(pts, residual, grid, 0.15, 2.0, 1e-9)
+    monkeypatch.setattr(terrain, "_cells_to_points", lambda count: np.zeros(count.size, dtype=np.int64))
+    full = fit_local_planes(pts, grid, 0.15, 2.0, 6.0)
+    full_rms = terrain.local_rms(pts, residual, grid, 0.15, 2.0, 1e-9)
+    assert 0 < fast.fitted.sum() < 0.5 * grid.shape[0] * grid.shape[1]
+    for a, b in ((fast.height, full.height), (fast.gradient, full.gradient), (fast_rms, full_rms)):
+        assert np.array_equal(a.view(np.int64), b.view(np.int64))
+    assert np.array_equal(fast.level, full.level)
