@@ -158,3 +158,20 @@ def test_skipping_cells_beyond_a_scales_reach_changes_no_fit(rng, monkeypatch):
     for a, b in ((fast.height, full.height), (fast.gradient, full.gradient), (fast_rms, full_rms)):
         assert np.array_equal(a.view(np.int64), b.view(np.int64))
     assert np.array_equal(fast.level, full.level)
+
+
+def test_the_cropped_moment_filter_is_gaussian_filter_to_the_bit(rng):
+    """A scale's moments are filtered over the box of nonzero cells only, with weights made once
+    per scale: bit for bit ``ndimage.gaussian_filter(mode="constant", truncate=3)`` (zeros'
+    signs included), sparse or dense, at the borders too."""
+    from tadreamer.planning.terrain import _Scale
+
+    for _ in range(60):
+        shape = (int(rng.integers(1, 60)), int(rng.integers(1, 60)))
+        values = np.zeros(shape)
+        some = rng.random(shape) < rng.choice([0.0, 0.002, 0.02, 0.3, 1.0])
+        values[some] = rng.normal(size=int(some.sum())) * 10.0 ** rng.integers(-3, 3)
+        s = float(rng.choice([0.5, 1.0, 1.5 / math.sqrt(2.0), 1.5, 3.0]))
+        want = ndimage.gaussian_filter(values, s, mode="constant", truncate=3.0)
+        got = _Scale(0, 0.1, [values], 1, s).moment(0)
+        assert np.array_equal(want.view(np.int64), got.view(np.int64))

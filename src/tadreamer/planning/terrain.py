@@ -256,13 +256,38 @@ class _Scale:
         self.level, self.sigma_m, self.block, self.s_cells = level, sigma_m, block, s_cells
         self._base = base
         self._filtered: dict[int, FloatArray] = {}
+        self._weights: FloatArray | None = None
 
     def moment(self, k: int) -> FloatArray:
         if k not in self._filtered:
-            self._filtered[k] = ndimage.gaussian_filter(
-                self._base[k], self.s_cells, mode="constant", truncate=3.0
-            )
+            self._filtered[k] = self._smooth(self._base[k])
         return self._filtered[k]
+
+    def _smooth(self, values: FloatArray) -> FloatArray:
+        """``ndimage.gaussian_filter(values, s_cells, mode="constant", truncate=3.0)``, to the
+        bit: the same two ``correlate1d`` passes with the same weights (taken once per scale from
+        a filtered impulse), over the box of nonzero cells grown by the kernel's radius only (the
+        map's moments are zero where it has no points; the filter of zeros is exactly 0)."""
+        r = int(3.0 * self.s_cells + 0.5)
+        if self._weights is None:
+            impulse = np.zeros(2 * r + 1)
+            impulse[r] = 1.0
+            kernel = ndimage.gaussian_filter1d(impulse, self.s_cells, mode="constant", truncate=3.0)
+            self._weights = kernel[::-1]
+        out = np.zeros_like(values)
+        rows = np.flatnonzero(values.any(axis=1))
+        if len(rows) == 0:
+            return out
+        cols = np.flatnonzero(values.any(axis=0))
+        box = (
+            slice(max(int(rows[0]) - r, 0), int(rows[-1]) + r + 1),
+            slice(max(int(cols[0]) - r, 0), int(cols[-1]) + r + 1),
+        )
+        part = np.ascontiguousarray(values[box])
+        for axis in (0, 1):
+            part = ndimage.correlate1d(part, self._weights, axis, mode="constant", cval=0.0, origin=0)
+        out[box] = part
+        return out
 
     @property
     def reach(self) -> int:
