@@ -182,3 +182,17 @@ def test_a_landing_is_only_on_ground_connected_to_the_next_ground_waypoint():
     )
     with pytest.raises(PlanningInfeasibleError, match="on ground connected to it"):
         plan(world, wps, robot)
+
+
+def test_voxel_means_sum_as_add_at_did(rng):
+    """The normals' voxel means: per-voxel sums by bincount, bit for bit the sums np.add.at made
+    (both add each voxel's points in input order)."""
+    from tadreamer.planning.visibility import _voxel_means
+
+    for _ in range(10):
+        pts = rng.normal(size=(int(rng.integers(1, 20000)), 3)) * rng.uniform(0.1, 20.0)
+        inverse, means = _voxel_means(pts, 0.1)
+        want = np.zeros_like(means)
+        np.add.at(want, inverse, pts)
+        want /= np.bincount(inverse, minlength=len(means))[:, None]
+        assert np.array_equal(want.view(np.int64), means.view(np.int64))

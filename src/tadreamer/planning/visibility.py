@@ -132,9 +132,9 @@ def _voxel_means(points: FloatArray, resolution: float) -> tuple[NDArray[np.int6
     key = (vox[:, 0] * n[1] + vox[:, 1]) * n[2] + vox[:, 2]
     _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
-    means = np.zeros((len(counts), 3))
-    np.add.at(means, inverse, points)
-    return inverse, means / counts[:, None]
+    # bincount sums each voxel's points in input order, as np.add.at did (the same sums), faster
+    sums = [np.bincount(inverse, weights=points[:, a], minlength=len(counts)) for a in range(3)]
+    return inverse, np.column_stack(sums) / counts[:, None]
 
 
 def seen_from_below(
