@@ -184,4 +184,5 @@ def _most_recent(seen: NDArray[np.int64], count: int) -> NDArray[np.bool_]:
     s_star = int(np.flatnonzero(at_least >= count)[-1])
     above = seen > s_star
     tie = seen == s_star
-    return above | (tie & (np.cumsum(tie) <= count - int(above.sum())))
+    keep: NDArray[np.bool_] = above | (tie & (np.cumsum(tie) <= count - int(above.sum())))
+    return keep
