@@ -110,3 +110,68 @@ def test_isprs_airborne_ground_filter_and_a_mission(shared_data):
             h = np.median(pts[truth][ref_tree.query(p[:2], k=5)[1], 2])
             z = obstacles[idx, 2]
             assert not np.any((z > h + robot.ground.max_step) & (z < p[2] + robot.body_height / 2))
+
+
+def test_the_moment_sampler_is_map_coordinates_to_the_bit(rng):
+    """The pyramid's bilinear sampler (one gather per corner for all moments) gives what
+    ``ndimage.map_coordinates(order=1, mode="nearest")`` gave, bit for bit, at the grid's edges
+    and beyond them (fine cells past the last block), on one-block axes too."""
+    from tadreamer.planning.terrain import _linear_weights, bilinear_nearest
+
+    for trial in range(60):
+        blocks = (int(rng.integers(1, 30)), int(rng.integers(1, 30)))
+        block = int(rng.choice([2, 4, 8]))
+        n_values = int(rng.integers(1, 7))
+        values = [rng.normal(size=blocks) * 10.0 ** rng.integers(-3, 4) for _ in range(n_values)]
+        if trial % 3 == 0:
+            values = [np.where(rng.random(blocks) < 0.5, 0.0, v) for v in values]
+        fine = tuple(b * block + int(rng.integers(0, block)) for b in blocks)
+        fi, fj = np.divmod(np.arange(fine[0] * fine[1]), fine[1])
+        pick = rng.random(len(fi)) < 0.5
+        fi, fj = fi[pick], fj[pick]
+        coords = np.stack([(fi + 0.5) / block - 0.5, (fj + 0.5) / block - 0.5])
+        want = [ndimage.map_coordinates(v, coords, order=1, mode="nearest") for v in values]
+        ax = _linear_weights(coords[0], blocks[0])
+        ay = _linear_weights(coords[1], blocks[1])
+        for w, g in zip(want, bilinear_nearest(values, ax, ay), strict=True):
+            assert np.array_equal(w.view(np.int64), np.ascontiguousarray(g).view(np.int64))
+
+
+def test_skipping_cells_beyond_a_scales_reach_changes_no_fit(rng, monkeypatch):
+    """Plane fits and roughness sample, per scale, only cells with points within its reach: the
+    same heights, gradients, levels and roughness as trying every unfitted cell at every scale,
+    bit for bit, on sparse clumps with wide gaps (where most cells are never fitted)."""
+    import tadreamer.planning.terrain as terrain
+
+    centres = rng.uniform(0.0, 30.0, size=(6, 2))
+    xy = np.concatenate([c + rng.normal(0.0, 0.4, size=(150, 2)) for c in centres])
+    pts = np.column_stack([xy, 0.1 * xy[:, 0] + rng.normal(0.0, 0.02, len(xy))])
+    grid = Grid((-2.0, -2.0), 0.1, (340, 340))
+    residual = rng.normal(0.0, 0.03, len(pts))
+    fast = fit_local_planes(pts, grid, 0.15, 2.0, 6.0)
+    # a tiny support: any nonzero count is enough, so a reach too short would show
+    fast_rms = terrain.local_rms(pts, residual, grid, 0.15, 2.0, 1e-9)
+    monkeypatch.setattr(terrain, "_cells_to_points", lambda count: np.zeros(count.size, dtype=np.int64))
+    full = fit_local_planes(pts, grid, 0.15, 2.0, 6.0)
+    full_rms = terrain.local_rms(pts, residual, grid, 0.15, 2.0, 1e-9)
+    assert 0 < fast.fitted.sum() < 0.5 * grid.shape[0] * grid.shape[1]
+    for a, b in ((fast.height, full.height), (fast.gradient, full.gradient), (fast_rms, full_rms)):
+        assert np.array_equal(a.view(np.int64), b.view(np.int64))
+    assert np.array_equal(fast.level, full.level)
+
+
+def test_the_cropped_moment_filter_is_gaussian_filter_to_the_bit(rng):
+    """A scale's moments are filtered over the box of nonzero cells only, with weights made once
+    per scale: bit for bit ``ndimage.gaussian_filter(mode="constant", truncate=3)`` (zeros'
+    signs included), sparse or dense, at the borders too."""
+    from tadreamer.planning.terrain import _Scale
+
+    for _ in range(60):
+        shape = (int(rng.integers(1, 60)), int(rng.integers(1, 60)))
+        values = np.zeros(shape)
+        some = rng.random(shape) < rng.choice([0.0, 0.002, 0.02, 0.3, 1.0])
+        values[some] = rng.normal(size=int(some.sum())) * 10.0 ** rng.integers(-3, 3)
+        s = float(rng.choice([0.5, 1.0, 1.5 / math.sqrt(2.0), 1.5, 3.0]))
+        want = ndimage.gaussian_filter(values, s, mode="constant", truncate=3.0)
+        got = _Scale(0, 0.1, [values], 1, s).moment(0)
+        assert np.array_equal(want.view(np.int64), got.view(np.int64))

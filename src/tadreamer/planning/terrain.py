@@ -256,13 +256,47 @@ class _Scale:
         self.level, self.sigma_m, self.block, self.s_cells = level, sigma_m, block, s_cells
         self._base = base
         self._filtered: dict[int, FloatArray] = {}
+        self._weights: FloatArray | None = None
 
     def moment(self, k: int) -> FloatArray:
         if k not in self._filtered:
-            self._filtered[k] = ndimage.gaussian_filter(
-                self._base[k], self.s_cells, mode="constant", truncate=3.0
-            )
+            self._filtered[k] = self._smooth(self._base[k])
         return self._filtered[k]
+
+    def _smooth(self, values: FloatArray) -> FloatArray:
+        """``ndimage.gaussian_filter(values, s_cells, mode="constant", truncate=3.0)``, to the
+        bit: the same two ``correlate1d`` passes with the same weights (taken once per scale from
+        a filtered impulse), over the box of nonzero cells grown by the kernel's radius only (the
+        map's moments are zero where it has no points; the filter of zeros is exactly 0)."""
+        r = int(3.0 * self.s_cells + 0.5)
+        if self._weights is None:
+            impulse = np.zeros(2 * r + 1)
+            impulse[r] = 1.0
+            kernel = ndimage.gaussian_filter1d(impulse, self.s_cells, mode="constant", truncate=3.0)
+            self._weights = kernel[::-1]
+        out = np.zeros_like(values)
+        rows = np.flatnonzero(values.any(axis=1))
+        if len(rows) == 0:
+            return out
+        cols = np.flatnonzero(values.any(axis=0))
+        box = (
+            slice(max(int(rows[0]) - r, 0), int(rows[-1]) + r + 1),
+            slice(max(int(cols[0]) - r, 0), int(cols[-1]) + r + 1),
+        )
+        part = np.ascontiguousarray(values[box])
+        for axis in (0, 1):
+            part = ndimage.correlate1d(part, self._weights, axis, mode="constant", cval=0.0, origin=0)
+        out[box] = part
+        return out
+
+    @property
+    def reach(self) -> int:
+        """Fine cells (chessboard distance) within which every point a sampled moment sums lies:
+        the Gaussian's truncated radius (``int(3 s + 0.5)`` blocks, as ndimage takes it), the two
+        bilinear corners and the blocks' own extent. A cell with no point this near samples a
+        count of exactly 0 (sums and products of zeros), so it cannot be fitted at this scale."""
+        r = int(3.0 * self.s_cells + 0.5)
+        return r if self.block == 1 else (r + 3) * self.block
 
     @property
     def support_scale(self) -> float:
@@ -278,8 +312,53 @@ class _Scale:
             if len(fine_i) == self.moment(0).size:  # every cell, in order: no gather
                 return [self.moment(k).reshape(-1) for k in which]
             return [self.moment(k)[fine_i, fine_j] for k in which]
-        coords = np.stack([(fine_i + 0.5) / self.block - 0.5, (fine_j + 0.5) / self.block - 0.5])
-        return [ndimage.map_coordinates(self.moment(k), coords, order=1, mode="nearest") for k in which]
+        moments = [self.moment(k) for k in which]
+        ax, ay = (self._axis(f, n) for f, n in zip((fine_i, fine_j), moments[0].shape, strict=True))
+        return bilinear_nearest(moments, ax, ay)
+
+    def _axis(self, fine: NDArray[np.int64], n: int) -> Axis:
+        """:func:`_linear_weights` of the fine cells' centres along one axis, computed once per
+        fine index (the same arithmetic per element) and gathered."""
+        if len(fine) == 0:
+            return _linear_weights(np.zeros(0), n)
+        per = _linear_weights((np.arange(int(fine.max()) + 1) + 0.5) / self.block - 0.5, n)
+        return tuple(a[fine] for a in per)  # type: ignore[return-value]
+
+
+Axis = tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]
+
+
+def _linear_weights(coord: FloatArray, n: int) -> Axis:
+    """Per coordinate (N,) along an axis of ``n`` samples: the two sample indices and their
+    weights of order-1 interpolation with the border sample repeated, in the arithmetic of
+    scipy's ``ndimage.map_coordinates(order=1, mode="nearest")`` (w₀ = 1 − frac, w₁ = 1 − w₀,
+    indices clamped into the array), so :func:`bilinear_nearest` gives its values to the bit
+    (``tests/planning/test_planning_terrain.py`` compares them)."""
+    start = np.floor(coord)
+    w0 = 1.0 - (coord - start)
+    w1 = 1.0 - w0
+    i0 = np.clip(start.astype(np.int64), 0, n - 1)
+    i1 = np.clip(start.astype(np.int64) + 1, 0, n - 1)
+    return i0, i1, w0, w1
+
+
+def bilinear_nearest(values: list[FloatArray], ax: Axis, ay: Axis) -> list[FloatArray]:
+    """Each (nx, ny) array of ``values`` interpolated at the points whose axis indices and
+    weights are ``ax``, ``ay`` (:func:`_linear_weights`): the corners summed in
+    ``map_coordinates``' order, ((v·wx)·wy) from (0, 0) to (1, 1), one gather per corner for all
+    arrays at once (the C routine walks them one array and one point at a time)."""
+    (x0, x1, wx0, wx1), (y0, y1, wy0, wy1) = ax, ay
+    ny = values[0].shape[1]
+    flat = np.stack([v.reshape(-1) for v in values])  # (K, nx·ny): one row per array
+    t = np.zeros((len(values), len(x0)))
+    for xi, wx in ((x0, wx0), (x1, wx1)):
+        base = xi * ny
+        for yi, wy in ((y0, wy0), (y1, wy1)):
+            c = np.take(flat, base + yi, axis=1)
+            c *= wx
+            c *= wy
+            t += c
+    return list(t)
 
 
 def _scales(base: list[FloatArray], sigma_cells: float, res: float, max_sigma: float) -> Iterator[_Scale]:
@@ -343,9 +422,12 @@ def fit_local_planes(
     fine_i, fine_j = np.divmod(np.arange(nx * ny), ny)
     sigma_cells = max(sigma / res, 0.5)
     remaining = np.arange(nx * ny)
+    gap = _cells_to_points(base[0])
     for scale in _scales(base, sigma_cells, res, max_sigma):
         if not len(remaining):
             break
+        rest = remaining  # the unfitted cells; those with points within the scale's reach are tried
+        remaining = rest[gap[rest] <= scale.reach]
         ri, rj = fine_i[remaining], fine_j[remaining]
         n, sx, sy = scale.sample([0, 1, 2], ri, rj)
         s_m = scale.sigma_m
@@ -375,10 +457,22 @@ def fit_local_planes(
         out_g[cells, 0] = gx[ok]
         out_g[cells, 1] = gy[ok]
         level[cells] = scale.level
-        done = np.zeros(len(remaining), dtype=bool)
-        done[np.flatnonzero(cand)[ok]] = True
-        remaining = remaining[~done]
+        done = np.zeros(nx * ny, dtype=bool)
+        done[cells] = True
+        remaining = rest[~done[rest]]
     return result()
+
+
+def _cells_to_points(count: FloatArray) -> NDArray[np.int64]:
+    """Per cell (flat, nx·ny) the chessboard distance (cells) to the nearest cell holding points
+    (``count`` > 0): a scale need not sample cells beyond its :attr:`_Scale.reach`."""
+    has = count > 0
+    if has.all():
+        return np.zeros(count.size, dtype=np.int64)
+    if not has.any():
+        return np.full(count.size, np.iinfo(np.int64).max)
+    d = ndimage.distance_transform_cdt(~has, metric="chessboard")
+    return np.asarray(d, dtype=np.int64).reshape(-1)
 
 
 def local_rms(
@@ -393,13 +487,19 @@ def local_rms(
     base = _cell_moments(points, grid, [None, residual * residual])
     fine_i, fine_j = np.divmod(np.arange(nx * ny), ny)
     remaining = np.arange(nx * ny)
+    # with min_support > 0 a cell beyond a scale's reach (count 0) is not ok there: skip it
+    gap = _cells_to_points(base[0]) if min_support > 0 else np.zeros(nx * ny, dtype=np.int64)
     for scale in _scales(base, max(sigma / grid.resolution, 0.5), grid.resolution, max_sigma):
         if not len(remaining):
             break
-        n, e2 = scale.sample([0, 1], fine_i[remaining], fine_j[remaining])
+        near = gap[remaining] <= scale.reach
+        look = remaining[near]
+        n, e2 = scale.sample([0, 1], fine_i[look], fine_j[look])
         ok = n * scale.support_scale >= min_support
-        out[remaining[ok]] = np.sqrt(e2[ok] / n[ok])
-        remaining = remaining[~ok]
+        out[look[ok]] = np.sqrt(e2[ok] / n[ok])
+        done = np.zeros(len(remaining), dtype=bool)
+        done[np.flatnonzero(near)[ok]] = True
+        remaining = remaining[~done]
     return out.reshape(grid.shape)
 
 
