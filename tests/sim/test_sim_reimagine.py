@@ -70,6 +70,20 @@ def test_the_rest_of_the_route_starts_at_the_pose_and_ends_where_the_route_ends(
         rebase_scenario(sc, body_pose(sc.route.positions[-1], 0.0))
 
 
+def test_past_the_routes_end_or_beside_it_the_rest_goes_straight_to_the_end():
+    sc = get_scenario("slope")  # a ground route (red-box-2's ends in a vertical landing)
+    P = sc.route.positions
+    end, heading = P[-1], (P[-1] - P[-2]) / np.linalg.norm(P[-1] - P[-2])
+    side = np.array([-heading[1], heading[0], 0.0])
+    for p in (end + 0.8 * heading, end + 1.1 * side):  # overshot the end; stopped beside it
+        rest = rebase_scenario(sc, body_pose(p, 0.2))
+        assert np.allclose(rest.route.positions, [p, end]) and np.allclose(rest.T_world_start[:3, 3], p)
+        assert rest.route.modes == (sc.route.modes[-1],) * 2 and rest.route.yaws[0] == pytest.approx(0.2)
+        assert rest.route.times[0] == 0.0 and math.isclose(rest.route.times[-1], sc.route.times[-1])
+    with pytest.raises(ValidationError, match="nothing is left to imagine"):  # at the end itself
+        rebase_scenario(sc, body_pose(end + 0.03 * heading, 0.0))
+
+
 def test_the_sim_imaginer_renders_from_the_robots_current_pose():
     sc = get_scenario("red-box-2")
     at_start = SimImaginer(sc, 3).imagine(SimWorld(sc, 3).observe(), sc.instruction)

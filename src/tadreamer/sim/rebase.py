@@ -4,7 +4,8 @@ A re-imagination mid-mission starts from the robot's current frame, so the simul
 start there too: :func:`rebase_scenario` gives the scenario whose start pose is the robot's body
 pose and whose route is the robot's position followed by the true route's samples after the
 point of it nearest to the robot, re-timed over the clip's duration (an imagined video always
-lasts the model's clip length). The world (``scene``) may be the one as it is now (a dynamic
+lasts the model's clip length); a robot past the route's end or beside it (its nearest point is
+the end) gets the robot's position and the end. The world (``scene``) may be the one as it is now (a dynamic
 variant's arrivals included). A pose within :data:`SAME_M` and :data:`SAME_RAD` of the
 scenario's own start gives the scenario unchanged, so the first imagination of a mission is the
 one it always was.
@@ -29,7 +30,7 @@ __all__ = ["MIN_REST_M", "SAME_M", "SAME_RAD", "rebase_scenario"]
 #: A pose this close (m, rad of yaw) to the scenario's start is the start.
 SAME_M = 0.01
 SAME_RAD = math.radians(0.5)
-#: Less route than this (m) left after the robot: nothing to imagine.
+#: A robot this close (m) to the route's end has nothing left to imagine.
 MIN_REST_M = 0.05
 
 
@@ -39,7 +40,8 @@ def rebase_scenario(
     """``scenario`` from the level body pose of ``T_world_body`` (``world``; its yaw is kept,
     roll and pitch dropped as the sim's bodies are level), the robot in ``mode`` (None: the
     route's mode where the robot is), in ``scene``
-    (default: the scenario's). ValidationError when less than :data:`MIN_REST_M` of route is left."""
+    (default: the scenario's). ValidationError when the robot is less than :data:`MIN_REST_M` from
+the route's end."""
     T = as_transform(T_world_body, "T_world_body")
     p, yaw = np.asarray(T[:3, 3], dtype=np.float64), yaw_from_rotation(T[:3, :3])
     T0 = scenario.T_world_start
@@ -71,11 +73,13 @@ def _rest_of_route(route: Waypoints, p: FloatArray, yaw: float, mode: Mode | Non
     after = np.arange(k + 1, len(P))
     if u[k] >= 1.0 - 1e-9:
         after = after[1:]
-    if not len(after) or float(np.linalg.norm(P[-1] - p)) < MIN_REST_M:
+    if float(np.linalg.norm(P[-1] - p)) < MIN_REST_M:
         raise ValidationError(
             f"the robot at {np.round(p, 2).tolist()} is at the end of the scenario's route: "
             "nothing is left to imagine"
         )
+    if not len(after):  # past the route's end or beside it, the end still ahead: go straight there
+        after = np.array([len(P) - 1])
     if mode is None:
         mode = route.modes[k] if u[k] < 0.5 else route.modes[k + 1]
     positions = np.vstack([p, P[after]])
