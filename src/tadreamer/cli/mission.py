@@ -36,9 +36,9 @@ def mission_command(
         typer.Option(
             "--config",
             help="Run config (TOML) with a \\[mission] table (horizon, tolerances, limits, "
-            "max_reimaginations) and \\[mission.sim] (scenario, seed); \\[run] out is the output "
-            "folder. With \\[imagine] (and \\[reconstruct]) tables the loop imagines through those "
-            "backends, as `tadreamer run` does (sim or real services); without, through the simulator.",
+            "max_reimaginations, refine_goal_m) and \\[mission.sim] (scenario, seed); \\[run] out is "
+            "the output folder. With \\[imagine] (and \\[reconstruct]) tables the loop imagines through "
+            "those backends, as `tadreamer run` does (sim or real services); without, through the simulator.",
         ),
     ],
     out: Annotated[Path | None, typer.Option("--out", help="Output folder (default: \\[run] out).")] = None,
@@ -68,7 +68,8 @@ def mission_command(
     errors from the seed) and judge the robot's true path against the exact scene.
 
     When the route ahead cannot be planned or the calibration is voided, the loop re-imagines from
-    the robot's current frame (at most \\[mission] max_reimaginations times).
+    the robot's current frame (at most \\[mission] max_reimaginations times); once, within
+    \\[mission] refine_goal_m of the goal, it re-imagines from there to refine the goal.
 
     Writes OUT/observation/ (the first frame as the loop saw it) and OUT/mission/: iter-K/ per
     iteration (map update, calibration, remaining route, trajectory, re-imagination), executed.json,

@@ -45,6 +45,7 @@ from scipy.spatial import cKDTree
 from tadreamer.calibration import Calibration, CalibrationOptions
 from tadreamer.errors import TadreamerError, ValidationError
 from tadreamer.frames import FloatArray, Frame, invert_transform, transform_points
+from tadreamer.mission.approach import REFINE_REASON, Fallback, refine_due, refine_support
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.look import look_target, look_toward
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
@@ -332,6 +333,9 @@ def run_mission(
     whole_route = False  # whether the command being executed plans the whole rest of the route
     spend = ReimaginationSpend(cfg.max_reimaginations, initial_videos=imagination.videos)
     looked: set[int] = set()  # the route progress at which the robot turned to look (once each)
+    refining: Fallback | None = None  # the route a goal refinement replaced, until it is calibrated
+    refined = False  # the route is a goal refinement's, calibrated (mission.approach)
+    arrived = False  # at the goal with the goal refinement still due (mission.approach)
     while True:
         t_iter = time.perf_counter()
         t_begin = float(state.t)
@@ -351,9 +355,10 @@ def run_mission(
             ahead = np.vstack(
                 [transform_points(T_start_world, np.asarray(p_cmd)[None, :]), route_now[progress:]]
             )
+        support = refine_support(measured) if refining is not None or refined else measured.points
         recal = recalibrate(
             fused.points,
-            transform_points(T_start_world, measured.points),
+            transform_points(T_start_world, support),
             image_hfov,
             camera_hfov=imagination.camera_hfov,
             previous=previous if cfg.recalibrate == "warm" else None,
@@ -364,6 +369,14 @@ def run_mission(
         t_cal = time.perf_counter()
         notes: list[str] = []
         voiding = "; ".join(str(w) for w in recal.calibration.warnings if w.must_not_use)
+        kept_goal = refining is not None and recal.calibration.must_not_use
+        if kept_goal and refining is not None:  # the refined route is not flown on a voided calibration
+            notes.append(refining.note(voiding))
+            imagination, T_world_start, fused = refining.imagination, refining.T_world_start, refining.fused
+            route_start, image_hfov, progress = refining.route_start, refining.image_hfov, refining.progress
+            T_start_world = invert_transform(T_world_start)
+            previous = refining.calibration
+        refined, refining = refined or (refining is not None and not kept_goal), None
         if recal.calibration.must_not_use and previous is not None:
             notes.append(f"re-calibration voided ({voiding}); the last calibration is kept")
         else:
@@ -427,7 +440,18 @@ def run_mission(
         seconds = {"map_update_s": map_s, "calibrate_s": t_cal - t_iter, "plan_s": t_plan - t_cal}
         # 1b. re-imagine instead of executing when this imagination no longer serves
         voided = (voiding or "must not use") if recal.calibration.must_not_use else None
+        if voided is not None and (kept_goal or refined):  # a refined goal is not re-imagined away
+            voided = None
         why = why_reimagine(no_plan, voided) if cfg.loop == "closed" else None
+        if (why is None or arrived) and cfg.loop == "closed" and refine_due(
+            refine_m=cfg.refine_goal_m, position=p_cmd, goal=goal, imagined_from=T_world_start[:3, 3],
+            spend=spend, arrived=arrived,
+        ):  # fmt: skip
+            why = REFINE_REASON
+            refining = Fallback(
+                imagination, T_world_start, fused, route_start, image_hfov, previous, progress
+            )
+        arrived = False
         reimagined = None
         if why is not None and spend.left == 0:
             if no_plan is not None:
@@ -451,8 +475,12 @@ def run_mission(
                 route_start, image_hfov = new.route_start, new.image_hfov
                 T_start_world = invert_transform(T_world_start)
                 previous, progress, last_end, whole_route, no_plan = None, 0, None, False, None
+                refined = False
             else:
                 notes.append(f"re-imagination failed: {reimagined.record.error}")
+                if refining is not None:
+                    notes.append("the goal refinement failed; the goal and route from before it are kept")
+                refining = None
         # 2. execute to the next decision point, observing on the way
         until, stopped_by = 0.0, "no plan"
         executing: Trajectory | None = None
@@ -523,6 +551,12 @@ def run_mission(
             requested=requested,
             halted=halted,
         )
+        if decision.action == "reached" and cfg.loop == "closed" and refine_due(
+            refine_m=cfg.refine_goal_m, position=state.position, goal=goal,
+            imagined_from=T_world_start[:3, 3], spend=spend, arrived=True,
+        ):  # fmt: skip
+            arrived = True  # at the calibrated goal: refine it from here before it counts
+            decision = Decision("continue", f"{decision.reason}; refine the goal from here")
         if decision.action != "continue" or cfg.loop == "open":
             if decision.action == "continue":
                 decision = Decision("stop", "the open loop plans once")

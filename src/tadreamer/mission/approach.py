@@ -1,0 +1,89 @@
+"""Goal refinement: one re-imagination from close to the goal, so the stop is imagined from nearby.
+
+The route's end is imagined from the start pose, often 6-12 m away: the farther a point of an
+imagined route is from its first camera, the more of the video's geometric distortion it carries,
+and calibrating the imagined cloud against the grown map does not remove the route's own part of
+it (on seeds 0-2 most closed-loop misses stopped at their calibrated goal, 0.6-1.4 m from the true
+one). An imagination from near the goal extrapolates less, sees the target large and has dense
+measured support around it. So once per mission, when the robot's commanded position is within
+``[mission] refine_goal_m`` (x-y) of the goal, or when it arrives at the goal before that (a short
+route, or a decision point that skipped the band), the loop re-imagines from where it stands
+(:func:`tadreamer.mission.reimagine.reimagine_here`, counted in the re-imagination spend with
+:data:`REFINE_REASON`) and the new route's end replaces the goal and the rest of the route.
+
+The refinement must never cost the mission its goal: when its imagination fails the loop goes on
+with the route it had; when the new route's cold calibration is voided, :class:`Fallback` puts the
+old route and its calibration back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tadreamer.calibration import Calibration
+from tadreamer.frames import FloatArray
+from tadreamer.mission.measured_map import MeasuredMap
+from tadreamer.mission.reimagine import ReimaginationSpend
+from tadreamer.mission.world import Imagination
+from tadreamer.types import PointCloud, Waypoints
+
+__all__ = ["REFINE_FRAMES", "REFINE_REASON", "Fallback", "refine_due", "refine_support"]
+
+#: The reason string of a refinement round (iteration.json, summary.json).
+REFINE_REASON = "refine the goal from close by"
+#: The refined route's cold calibration fits the voxels of this many last frames (the one it was
+#: imagined from): against the whole grown map, which surrounds the robot far beyond the camera's
+#: view, all four refinements tried on seeds 0-2 were voided (low overlap, implausible pose).
+REFINE_FRAMES = 1
+
+
+def refine_due(
+    *,
+    refine_m: float,
+    position: FloatArray,
+    goal: FloatArray,
+    imagined_from: FloatArray,
+    spend: ReimaginationSpend,
+    arrived: bool = False,
+) -> bool:
+    """Whether to refine the goal now: refinement on (``refine_m`` > 0), not made yet in this
+    mission, budget left, the robot (``position``, ``world``) within ``refine_m`` (x-y) of
+    ``goal`` or ``arrived`` at it, and the current route imagined from farther than ``refine_m``
+    from the goal (``imagined_from``: its first camera; a route imagined from close by is
+    what a refinement would give)."""
+    if refine_m <= 0 or spend.left == 0 or any(r.reason == REFINE_REASON for r in spend.rounds):
+        return False
+    g = np.asarray(goal, dtype=np.float64)
+    far = float(np.hypot(*(np.asarray(imagined_from, dtype=np.float64)[:2] - g[:2]))) > refine_m
+    near = float(np.hypot(*(np.asarray(position, dtype=np.float64)[:2] - g[:2]))) <= refine_m
+    return far and (near or arrived)
+
+
+def refine_support(measured: MeasuredMap) -> FloatArray:
+    """The measured points (``world``) the refined route's cold calibration fits: those of the
+    frame it was imagined from (:data:`REFINE_FRAMES`), what the first calibration had too."""
+    return measured.recent(REFINE_FRAMES).points
+
+
+@dataclass(frozen=True, eq=False)
+class Fallback:
+    """The route a refinement replaced, to put back when the new route's calibration is voided:
+    the imagination, its odometry pose, fused cloud, waypoints (``start``), image hfov, the last
+    calibration used and the route progress."""
+
+    imagination: Imagination
+    T_world_start: FloatArray
+    fused: PointCloud
+    route_start: Waypoints
+    image_hfov: float
+    calibration: Calibration | None
+    progress: int
+
+    def note(self, voiding: str) -> str:
+        """What the iteration's notes say when the fallback is taken."""
+        return (
+            f"the goal refinement's calibration is voided ({voiding}); "
+            "the goal and route from before it are kept"
+        )
