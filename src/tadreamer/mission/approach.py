@@ -29,7 +29,7 @@ from tadreamer.mission.reimagine import ReimaginationSpend
 from tadreamer.mission.world import Imagination
 from tadreamer.types import PointCloud, Waypoints
 
-__all__ = ["REFINE_FRAMES", "REFINE_REASON", "Fallback", "refine_due", "refine_support"]
+__all__ = ["REFINE_FRAMES", "REFINE_ITERATIONS", "REFINE_REASON", "Fallback", "refine_due", "refine_support"]
 
 #: The reason string of a refinement round (iteration.json, summary.json).
 REFINE_REASON = "refine the goal from close by"
@@ -37,6 +37,8 @@ REFINE_REASON = "refine the goal from close by"
 #: imagined from): against the whole grown map, which surrounds the robot far beyond the camera's
 #: view, all four refinements tried on seeds 0-2 were voided (low overlap, implausible pose).
 REFINE_FRAMES = 1
+#: A refinement takes this many iterations: the round, then the plan to the new goal.
+REFINE_ITERATIONS = 2
 
 
 def refine_due(
@@ -47,13 +49,17 @@ def refine_due(
     imagined_from: FloatArray,
     spend: ReimaginationSpend,
     arrived: bool = False,
+    iterations_left: int = REFINE_ITERATIONS,
 ) -> bool:
     """Whether to refine the goal now: refinement on (``refine_m`` > 0), not made yet in this
     mission, budget left, the robot (``position``, ``world``) within ``refine_m`` (x-y) of
     ``goal`` or ``arrived`` at it, and the current route imagined from farther than ``refine_m``
     from the goal (``imagined_from``: its first camera; a route imagined from close by is
-    what a refinement would give)."""
+    what a refinement would give), and :data:`REFINE_ITERATIONS` left under ``max_iterations``
+    (``iterations_left``; a goal reached must not become a stop on the iteration limit)."""
     if refine_m <= 0 or spend.left == 0 or any(r.reason == REFINE_REASON for r in spend.rounds):
+        return False
+    if iterations_left < REFINE_ITERATIONS:
         return False
     g = np.asarray(goal, dtype=np.float64)
     far = float(np.hypot(*(np.asarray(imagined_from, dtype=np.float64)[:2] - g[:2]))) > refine_m

@@ -445,7 +445,7 @@ def run_mission(
         why = why_reimagine(no_plan, voided) if cfg.loop == "closed" else None
         if (why is None or arrived) and cfg.loop == "closed" and refine_due(
             refine_m=cfg.refine_goal_m, position=p_cmd, goal=goal, imagined_from=T_world_start[:3, 3],
-            spend=spend, arrived=arrived,
+            spend=spend, arrived=arrived, iterations_left=cfg.max_iterations - len(iterations),
         ):  # fmt: skip
             why = REFINE_REASON
             refining = Fallback(
@@ -554,6 +554,7 @@ def run_mission(
         if decision.action == "reached" and cfg.loop == "closed" and refine_due(
             refine_m=cfg.refine_goal_m, position=state.position, goal=goal,
             imagined_from=T_world_start[:3, 3], spend=spend, arrived=True,
+            iterations_left=cfg.max_iterations - len(iterations),
         ):  # fmt: skip
             arrived = True  # at the calibrated goal: refine it from here before it counts
             decision = Decision("continue", f"{decision.reason}; refine the goal from here")
