@@ -22,7 +22,7 @@ GOAL = np.array([10.0, 0.0, 1.0])
 START = np.zeros(3)
 
 
-def _due(position, *, spend=None, refine_m=3.0, imagined_from=START, arrived=False, left=30):
+def _due(position, *, spend=None, refine_m=3.0, imagined_from=START, arrived=False, left=30, same=True):
     return refine_due(
         refine_m=refine_m,
         position=np.asarray(position, dtype=float),
@@ -31,6 +31,7 @@ def _due(position, *, spend=None, refine_m=3.0, imagined_from=START, arrived=Fal
         spend=spend or ReimaginationSpend(2),
         arrived=arrived,
         iterations_left=left,
+        same_mode=same,
     )
 
 
@@ -57,6 +58,7 @@ def test_not_due_when_off_made_already_out_of_budget_or_imagined_from_close_by()
     assert not _due([9.9, 0.0, 1.0], imagined_from=[7.5, 0.0, 1.0], arrived=True)
     assert _due([8.0, 0.0, 1.0], left=2) and not _due([8.0, 0.0, 1.0], left=1)  # the round + a plan
     assert not _due([9.9, 0.0, 1.0], arrived=True, left=1)  # a reached goal is not traded for a limit
+    assert not _due([8.0, 0.0, 1.0], same=False)  # flying to a ground stop: not before the landing
 
 
 def test_the_config_key_defaults_validates_and_turns_off_with_zero():

@@ -50,16 +50,20 @@ def refine_due(
     spend: ReimaginationSpend,
     arrived: bool = False,
     iterations_left: int = REFINE_ITERATIONS,
+    same_mode: bool = True,
 ) -> bool:
     """Whether to refine the goal now: refinement on (``refine_m`` > 0), not made yet in this
     mission, budget left, the robot (``position``, ``world``) within ``refine_m`` (x-y) of
     ``goal`` or ``arrived`` at it, and the current route imagined from farther than ``refine_m``
     from the goal (``imagined_from``: its first camera; a route imagined from close by is
     what a refinement would give), and :data:`REFINE_ITERATIONS` left under ``max_iterations``
-    (``iterations_left``; a goal reached must not become a stop on the iteration limit)."""
+    (``iterations_left``; a goal reached must not become a stop on the iteration limit), and the
+    robot in the goal's mode (``same_mode``): a refinement from the hover before a landing
+    re-imagined the descent mid-flight and did worse on notice seeds 0-2 (one plan then climbed
+    into the unmeasured ceiling, one stop moved 0.67 m off); there it waits for the arrival."""
     if refine_m <= 0 or spend.left == 0 or any(r.reason == REFINE_REASON for r in spend.rounds):
         return False
-    if iterations_left < REFINE_ITERATIONS:
+    if iterations_left < REFINE_ITERATIONS or not same_mode:
         return False
     g = np.asarray(goal, dtype=np.float64)
     far = float(np.hypot(*(np.asarray(imagined_from, dtype=np.float64)[:2] - g[:2]))) > refine_m

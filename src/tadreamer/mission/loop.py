@@ -446,6 +446,7 @@ def run_mission(
         if (why is None or arrived) and cfg.loop == "closed" and refine_due(
             refine_m=cfg.refine_goal_m, position=p_cmd, goal=goal, imagined_from=T_world_start[:3, 3],
             spend=spend, arrived=arrived, iterations_left=cfg.max_iterations - len(iterations),
+            same_mode=mode_cmd is goal_mode,
         ):  # fmt: skip
             why = REFINE_REASON
             refining = Fallback(
