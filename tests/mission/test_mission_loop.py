@@ -35,12 +35,10 @@ def test_the_open_loop_misses_the_goal_and_the_closed_loop_recalibrates_on_the_w
     assert hows[0] == "cold" and "warm" in hows[1:]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known miss since the planner's own L-BFGS (issue 23): the loop lands 1.1 m short of the stop, on "
-    "floor no frame saw under the hover point, and finds no ground path on (docs/mission.md, issue 20)",
-)
 def test_the_closed_loop_reaches_the_goal_the_open_loop_misses(red_box_2):
+    # a strict xfail before the goal refinement (landed 1.1 m short, on floor no frame saw, no
+    # ground path on); the refinement re-imagines from where it landed, 1.3 m from the stop, and
+    # the new route is planned to it (mission.approach, docs/benchmarks.md)
     closed_result, closed_checks, closed_error = red_box_2["closed"]
     assert all(closed_checks.values()) and closed_error < 0.5
     assert closed_result.reached
