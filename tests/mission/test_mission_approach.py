@@ -59,6 +59,7 @@ def test_not_due_when_off_made_already_out_of_budget_or_imagined_from_close_by()
     assert _due([8.0, 0.0, 1.0], left=2) and not _due([8.0, 0.0, 1.0], left=1)  # the round + a plan
     assert not _due([9.9, 0.0, 1.0], arrived=True, left=1)  # a reached goal is not traded for a limit
     assert not _due([8.0, 0.0, 1.0], same=False)  # flying to a ground stop: not before the landing
+    assert not _due([11.0, 1.0, 1.0]) and _due([10.4, 1.0, 1.0])  # 1 m past the goal; 0.4 m past it
 
 
 def test_the_config_key_defaults_validates_and_turns_off_with_zero():

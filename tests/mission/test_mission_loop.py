@@ -51,6 +51,8 @@ def test_every_replan_continues_the_command_being_executed(red_box_2):
     for before, after in itertools.pairwise(its):
         if after.plan is None:  # the last command was kept
             continue
+        if any(it.reimagination is not None for it in result.iterations[before.index + 1 : after.index]):
+            continue  # a re-imagination came between: the robot was brought to rest, planned from its state
         p0, v0, _, _, m0 = state_at(before.command, before.until)
         p1, v1, _, _, m1 = state_at(after.command, 0.0)
         assert np.allclose(p0, p1, atol=1e-4) and np.allclose(v0, v1, atol=1e-4) and m0 is m1

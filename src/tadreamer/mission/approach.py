@@ -29,7 +29,15 @@ from tadreamer.mission.reimagine import ReimaginationSpend
 from tadreamer.mission.world import Imagination
 from tadreamer.types import PointCloud, Waypoints
 
-__all__ = ["REFINE_FRAMES", "REFINE_ITERATIONS", "REFINE_REASON", "Fallback", "refine_due", "refine_support"]
+__all__ = [
+    "PAST_M",
+    "REFINE_FRAMES",
+    "REFINE_ITERATIONS",
+    "REFINE_REASON",
+    "Fallback",
+    "refine_due",
+    "refine_support",
+]
 
 #: The reason string of a refinement round (iteration.json, summary.json).
 REFINE_REASON = "refine the goal from close by"
@@ -37,6 +45,10 @@ REFINE_REASON = "refine the goal from close by"
 #: imagined from): against the whole grown map, which surrounds the robot far beyond the camera's
 #: view, all four refinements tried on seeds 0-2 were voided (low overlap, implausible pose).
 REFINE_FRAMES = 1
+#: A robot this far (m) beyond the goal, along the direction the route was imagined in, does not
+#: refine: imagined from there, an object goal is approached from its far side (red-box-2 seed 2
+#: landed 1.5 m past the box, refined there and put the stop behind the box: 0.31 m → 1.78 m).
+PAST_M = 0.5
 #: A refinement takes this many iterations: the round, then the plan to the new goal.
 REFINE_ITERATIONS = 2
 
@@ -57,18 +69,22 @@ def refine_due(
     ``goal`` or ``arrived`` at it, and the current route imagined from farther than ``refine_m``
     from the goal (``imagined_from``: its first camera; a route imagined from close by is
     what a refinement would give), and :data:`REFINE_ITERATIONS` left under ``max_iterations``
-    (``iterations_left``; a goal reached must not become a stop on the iteration limit), and the
-    robot in the goal's mode (``same_mode``): a refinement from the hover before a landing
+    (``iterations_left``; a goal reached must not become a stop on the iteration limit), the
+    robot not more than :data:`PAST_M` beyond the goal, and in the goal's mode (``same_mode``):
+    a refinement from the hover before a landing
     re-imagined the descent mid-flight and did worse on notice seeds 0-2 (one plan then climbed
     into the unmeasured ceiling, one stop moved 0.67 m off); there it waits for the arrival."""
     if refine_m <= 0 or spend.left == 0 or any(r.reason == REFINE_REASON for r in spend.rounds):
         return False
     if iterations_left < REFINE_ITERATIONS or not same_mode:
         return False
-    g = np.asarray(goal, dtype=np.float64)
-    far = float(np.hypot(*(np.asarray(imagined_from, dtype=np.float64)[:2] - g[:2]))) > refine_m
-    near = float(np.hypot(*(np.asarray(position, dtype=np.float64)[:2] - g[:2]))) <= refine_m
-    return far and (near or arrived)
+    g = np.asarray(goal, dtype=np.float64)[:2]
+    p = np.asarray(position, dtype=np.float64)[:2]
+    along = g - np.asarray(imagined_from, dtype=np.float64)[:2]
+    far = float(np.hypot(*along)) > refine_m
+    near = float(np.hypot(*(p - g))) <= refine_m
+    past = far and float(np.dot(p - g, along)) / float(np.hypot(*along)) > PAST_M
+    return far and (near or arrived) and not past
 
 
 def refine_support(measured: MeasuredMap) -> FloatArray:
