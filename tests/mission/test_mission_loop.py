@@ -36,8 +36,9 @@ def test_the_open_loop_misses_the_goal_and_the_closed_loop_recalibrates_on_the_w
 
 
 def test_the_closed_loop_reaches_the_goal_the_open_loop_misses(red_box_2):
-    # it lands on measured floor 1.2-1.3 m from the stop (the floor under its hover was in no
-    # frame) and rolls there (docs/mission.md, known misses: the blind ring in front of it)
+    # a strict xfail until today: it landed on measured floor 1.2-1.3 m from the stop (the floor
+    # under its hover was in no frame) and was closed in by the ToF's blind ring; mission.floor and
+    # the goal refinement (mission.approach) each get it there (docs/mission.md, known misses)
     closed_result, closed_checks, closed_error = red_box_2["closed"]
     assert all(closed_checks.values()) and closed_error < 0.5
     assert closed_result.reached
@@ -50,6 +51,8 @@ def test_every_replan_continues_the_command_being_executed(red_box_2):
     for before, after in itertools.pairwise(its):
         if after.plan is None:  # the last command was kept
             continue
+        if any(it.reimagination is not None for it in result.iterations[before.index + 1 : after.index]):
+            continue  # a re-imagination came between: the robot was brought to rest, planned from its state
         p0, v0, _, _, m0 = state_at(before.command, before.until)
         p1, v1, _, _, m1 = state_at(after.command, 0.0)
         assert np.allclose(p0, p1, atol=1e-4) and np.allclose(v0, v1, atol=1e-4) and m0 is m1
