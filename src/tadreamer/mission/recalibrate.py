@@ -9,7 +9,9 @@ estimator, with the same identity-centred pose prior), on the points near the ro
 extrapolated, and that is where the remaining waypoints are. Freeing the three scales there was
 tried first: on a slope the vertical scale traded against the tilt and ran from 0.99 to 0.15 over
 eight iterations. A warm result at a scale bound or with a voiding warning falls back to a cold
-calibration (said in ``how``).
+calibration (said in ``how``). A cold calibration fits the measured points inside the imagining
+camera's view (:func:`~tadreamer.mission.view.in_view`, ``camera_hfov`` or else ``image_hfov``):
+the first frame at the start, the grown map's part in front of the camera after a re-imagination.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from tadreamer.calibration.stage2 import pose_prior
 from tadreamer.calibration.uncertainty import estimate_uncertainty, warned_axes
 from tadreamer.calibration_record import CalibrationWarning, MapUncertainty, WarningCode
 from tadreamer.frames import FloatArray
+from tadreamer.mission.view import in_view
 from tadreamer.scaled_transform import ScaledTransform
 
 __all__ = ["Recalibration", "recalibrate"]
@@ -70,20 +73,23 @@ def recalibrate(
     focus_radius: float = 4.0,
 ) -> Recalibration:
     """Calibrate ``imagined`` (N, 3, ``start``) against ``measured`` (M, 3, ``start``): cold
-    without ``previous``, else warm from it (see the module docstring), on the points within
-    ``focus_radius`` of ``focus`` (K, 3, ``start``: the route ahead) when enough lie there."""
+    without ``previous`` (on the measured points in the camera's view), else warm from it (see
+    the module docstring), on the points within ``focus_radius`` of ``focus`` (K, 3, ``start``:
+    the route ahead) when enough lie there."""
     options = options or CalibrationOptions()
     started = time.perf_counter()
     if previous is None or previous.must_not_use:
-        cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov, options=options)
-        return Recalibration(cal, "cold", time.perf_counter() - started, len(measured))
+        seen = in_view(measured, camera_hfov or image_hfov)
+        cal = calibrate(imagined, seen, image_hfov, camera_hfov=camera_hfov, options=options)
+        return Recalibration(cal, "cold", time.perf_counter() - started, len(seen))
     if focus is not None and len(focus) and focus_radius > 0:
         imagined, measured = _near(imagined, measured, previous, np.asarray(focus), focus_radius, options)
     warm, why = _warm(imagined, measured, previous, options)
     if warm is not None:
         return Recalibration(warm, "warm", time.perf_counter() - started, len(measured))
-    cal = calibrate(imagined, measured, image_hfov, camera_hfov=camera_hfov, options=options)
-    return Recalibration(cal, f"cold (warm fell back: {why})", time.perf_counter() - started, len(measured))
+    seen = in_view(measured, camera_hfov or image_hfov)
+    cal = calibrate(imagined, seen, image_hfov, camera_hfov=camera_hfov, options=options)
+    return Recalibration(cal, f"cold (warm fell back: {why})", time.perf_counter() - started, len(seen))
 
 
 def _near(

@@ -1,0 +1,33 @@
+"""What the imagining camera saw: the measured points inside its horizontal field of view.
+
+A cold calibration assumes the measured cloud is what the imagination's first camera sees (stage
+1 compares the two clouds' spreads through the FoV ratio; stage 2's pose check expects the first
+frames to share the camera). At the start of a mission the map is that one frame. Later it is the
+whole grown map, which surrounds the robot: from a re-imagination mid-route most of it lies behind
+or beside the new first camera (square seed 0: the map's median point 3 m behind it), and every
+cold calibration against it was voided (turned by 135-180°, scales at their bounds, square seed 0
+and slope seed 1). :func:`in_view` keeps the part of the map that camera looks at, older frames'
+returns inside its view included (more support far out along the route).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tadreamer.errors import ValidationError
+from tadreamer.frames import FloatArray
+
+__all__ = ["in_view"]
+
+
+def in_view(points: FloatArray, hfov: float) -> FloatArray:
+    """The ``points`` (N, 3, ``start``: x forward, y left) within ``hfov`` / 2 (rad) of the
+    first camera's optical axis horizontally, in front of it; the vertical extent is not cut
+    (a level body's sensor sees the ground below its axis)."""
+    if not (math.isfinite(hfov) and 0.0 < hfov < 2 * math.pi):
+        raise ValidationError(f"hfov must be in (0, 2π) rad, but got {hfov}")
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    bearing = np.abs(np.arctan2(p[:, 1], p[:, 0]))
+    return np.asarray(p[bearing <= hfov / 2], dtype=np.float64)
