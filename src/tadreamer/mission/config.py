@@ -20,6 +20,8 @@ the run config's unified schema takes it over::
     modes = "strict"           # the planner's mode policy ("repair": fly around blocked legs)
     max_reimaginations = 2     # new imagine rounds from the current frame when the route ahead
                                # cannot be planned or the calibration is voided (0: never)
+    stall_iterations = 4       # this many iterations in a row no closer along the route:
+                               # re-imagine, or stop once the budget is spent (0: never)
     [mission.sim]              # the simulated world `tadreamer mission` runs in
     scenario = "red-box-2"
     seed = 0
@@ -42,7 +44,7 @@ LOOPS = ("closed", "open")
 RECALIBRATE = ("warm", "cold")
 MODES = ("strict", "repair")
 #: Keys where 0 means "off" (every other number must be > 0).
-ZERO_ALLOWED = ("plan_frames", "focus_m", "max_reimaginations")
+ZERO_ALLOWED = ("plan_frames", "focus_m", "max_reimaginations", "stall_iterations")
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,7 @@ class MissionConfig:
     focus_m: float = 4.0
     modes: str = "strict"
     max_reimaginations: int = 2
+    stall_iterations: int = 4
 
     def __post_init__(self) -> None:
         for name, choices in (("loop", LOOPS), ("recalibrate", RECALIBRATE), ("modes", MODES)):

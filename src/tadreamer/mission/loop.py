@@ -21,10 +21,12 @@ Steps of :func:`run_mission`:
    execution the world ended, such as a recording's end) or another iteration. A robot found
    off its command (:data:`OFF_COMMAND_M`) is planned for from where it is.
 
-When the route ahead cannot be planned (and no command is left to follow) or the calibration is
-voided, the closed loop re-imagines instead of step 2 (:mod:`tadreamer.mission.reimagine`, within
-``max_reimaginations``): the robot comes to rest, a new imagine round runs from its observation,
-and the next iteration calibrates the new route cold. A spent budget is said in the decision.
+When the route ahead cannot be planned (and no command is left to follow), the calibration is
+voided or ``stall_iterations`` plans in a row bring the robot no closer along the route
+(:mod:`tadreamer.mission.progress`), the closed loop re-imagines instead of step 2
+(:mod:`tadreamer.mission.reimagine`, within ``max_reimaginations``): the robot comes to rest, a
+new imagine round runs from its observation, and the next iteration calibrates the new route cold.
+A spent budget is said in the decision.
 
 The open loop is step 0, one plan on the first frame and its execution to the end: the paper's
 one-shot pipeline, for comparison. Each iteration is a frozen :class:`Iteration` record; files are
@@ -48,6 +50,7 @@ from tadreamer.frames import FloatArray, Frame, invert_transform, transform_poin
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.look import look_target, look_toward
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
+from tadreamer.mission.progress import RouteProgress, to_go
 from tadreamer.mission.recalibrate import Recalibration, recalibrate
 from tadreamer.mission.reimagine import Reimagination, ReimaginationSpend, reimagine_here, why_reimagine
 from tadreamer.mission.replan import (
@@ -117,14 +120,16 @@ def decide(
     stalled: bool = False,
     requested: str | None = None,
     halted: str | None = None,
+    no_progress: str | None = None,
 ) -> Decision:
     """The loop's next step from its state (a pure function, so every branch is testable):
     a collision stops; the end of the command within ``tolerance`` of the goal (horizontally and
     vertically) in the expected mode is the goal reached; a stop asked for from outside
     (``requested``, e.g. a cancel) or an execution the world ended for its own reason (``halted``,
     e.g. the end of a recording) stops with that reason; the end of a command where the last one
-    ended too (``stalled``: replanning gets no closer) stops; no plan, or the iteration, robot-time
-    or wall-time limit stops; else another iteration."""
+    ended too (``stalled``: replanning gets no closer) stops; no plan, plans that make no progress
+    along the route with no re-imagination left (``no_progress``, its reason), or the iteration,
+    robot-time or wall-time limit stops; else another iteration."""
     if collision:
         return Decision("stop", "collision")
     off_xy, off_z = float(np.hypot(goal_offset[0], goal_offset[1])), abs(float(goal_offset[2]))
@@ -139,6 +144,8 @@ def decide(
         return Decision("stop", halted)
     if no_plan is not None:
         return Decision("stop", f"no plan: {no_plan}")
+    if no_progress is not None:
+        return Decision("stop", no_progress)
     if finished and stalled:
         return Decision(
             "stop", f"the plans end {off_xy:.2f} m (Δz {off_z:.2f} m) from the goal and get no closer"
@@ -325,6 +332,7 @@ def run_mission(
     progress = 0
     goal, goal_mode = np.zeros(3), route_start[-1].mode
     decision = Decision("continue", "")
+    advance = RouteProgress()  # how far along the route the robot has come (mission.progress)
     collision = False
     state = first.state
     map_s = 0.0  # wall time of the map updates since the last iteration
@@ -425,9 +433,11 @@ def run_mission(
                 braking = 0.0 if stopping is None else float(stopping.t[-1])
                 done_on_command, whole_route, no_plan = 0.0, False, None
         seconds = {"map_update_s": map_s, "calibrate_s": t_cal - t_iter, "plan_s": t_plan - t_cal}
+        advance = advance.update(to_go(remaining), spend.count)
+        stuck = advance.stuck(cfg.stall_iterations) if cfg.loop == "closed" and no_plan is None else None
         # 1b. re-imagine instead of executing when this imagination no longer serves
         voided = (voiding or "must not use") if recal.calibration.must_not_use else None
-        why = why_reimagine(no_plan, voided) if cfg.loop == "closed" else None
+        why = why_reimagine(no_plan, voided, stuck) if cfg.loop == "closed" else None
         reimagined = None
         if why is not None and spend.left == 0:
             if no_plan is not None:
@@ -459,6 +469,8 @@ def run_mission(
         requested = stop() if stop is not None else None
         if requested is not None:
             stopped_by = "stop requested"
+        elif stuck is not None:  # re-imagined, or stops below: the plans get no further
+            stopped_by = "no progress"
         elif no_plan is None and command is not None:
             t_exec = time.perf_counter()
             remaining_cmd = tail(command, done_on_command) if done_on_command > 0 else command
@@ -522,6 +534,7 @@ def run_mission(
             stalled=stalled,
             requested=requested,
             halted=halted,
+            no_progress=None if stuck is None or reimagined is not None else f"{stuck}; {spend.exhausted()}",
         )
         if decision.action != "continue" or cfg.loop == "open":
             if decision.action == "continue":

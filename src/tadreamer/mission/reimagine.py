@@ -1,14 +1,16 @@
 """Re-imagination: a new imagine round from where the robot is, when the old one no longer serves.
 
-Two things void an imagination mid-mission: the rest of the route cannot be planned on what is
-now measured (no plan, and nothing left of the executing command to follow), or the
-re-calibration is voided (a ``must_not_use`` warning: the imagined cloud no longer fits the grown
-map). Then, within the ``max_reimaginations`` budget, :func:`reimagine_here` brings the robot to
-rest on the path it is executing, observes (frame, cloud, odometry pose), imagines the route
-again from that observation and the instruction, and gives back an :class:`ImaginedRoute`: the
-new imagination fused in its own first camera's frame (the current ``start``), and the odometry
-pose that moves it into ``world``. The loop replaces the remaining route with it and calibrates
-it cold against the whole map at its next iteration.
+Three things void an imagination mid-mission: the rest of the route cannot be planned on what is
+now measured (no plan, and nothing left of the executing command to follow), the re-calibration
+is voided (a ``must_not_use`` warning: the imagined cloud no longer fits the grown map), or the
+plans make no progress along the route (``[mission] stall_iterations`` iterations in a row,
+:mod:`tadreamer.mission.progress`). Then, within the ``max_reimaginations`` budget,
+:func:`reimagine_here` brings the robot to rest on the path it is executing, observes (frame,
+cloud, odometry pose), imagines the route again from that observation and the instruction, and
+gives back an :class:`ImaginedRoute`: the new imagination fused in its own first camera's frame
+(the current ``start``), and the odometry pose that moves it into ``world``. The loop replaces the
+remaining route with it and calibrates it cold against the part of the map in that camera's view
+at its next iteration.
 
 Every round is a :class:`Reimagination` (when, why, videos spent, seconds, a failure's message);
 :class:`ReimaginationSpend` counts them against the budget and says why when it is spent.
@@ -140,14 +142,17 @@ class ReimaginationSpend:
         }
 
 
-def why_reimagine(no_plan: str | None, voided: str | None) -> str | None:
+def why_reimagine(no_plan: str | None, voided: str | None, stuck: str | None = None) -> str | None:
     """The reason for a new imagine round, None when the current imagination still serves:
-    ``no_plan`` (the route ahead cannot be planned and no command is left to follow) or
-    ``voided`` (the re-calibration's voiding warnings)."""
+    ``no_plan`` (the route ahead cannot be planned and no command is left to follow),
+    ``voided`` (the re-calibration's voiding warnings) or ``stuck`` (the plans make no progress
+    along the route, :meth:`~tadreamer.mission.progress.RouteProgress.stuck`)."""
     if no_plan is not None:
         return f"the route ahead cannot be planned on the measured map ({no_plan})"
     if voided is not None:
         return f"the calibration is voided ({voided})"
+    if stuck is not None:
+        return f"the plans make no progress along the route ({stuck})"
     return None
 
 
