@@ -20,6 +20,7 @@ import numpy as np
 from tadreamer.errors import ValidationError
 from tadreamer.frames import FloatArray, as_transform, wrap_angle, yaw_from_rotation
 from tadreamer.sim.camera import body_pose
+from tadreamer.sim.join import ground_join
 from tadreamer.sim.scenarios import ROUTE_DURATION_S, Scenario
 from tadreamer.sim.scene import Scene
 from tadreamer.types import Mode, Waypoints
@@ -55,13 +56,25 @@ def rebase_scenario(
         scenario,
         scene=world,
         T_world_start=body_pose(p, yaw),
-        route=_rest_of_route(scenario.route, p, yaw, mode),
+        route=_rest_of_route(
+            scenario.route, p, yaw, mode, world, scenario.robot_radius, scenario.camera_height
+        ),
     )
 
 
-def _rest_of_route(route: Waypoints, p: FloatArray, yaw: float, mode: Mode | None) -> Waypoints:
+def _rest_of_route(
+    route: Waypoints,
+    p: FloatArray,
+    yaw: float,
+    mode: Mode | None,
+    scene: Scene | None = None,
+    radius: float = 0.0,
+    ride_height: float = 0.0,
+) -> Waypoints:
     """``p`` then the samples of ``route`` after its point nearest to ``p`` (a projection on its
-    polyline), on a clip of the route's own duration at constant speed."""
+    polyline), on a clip of the route's own duration at constant speed. A rolling robot in
+    ``scene`` that cannot drive straight there joins the route where it can
+    (:func:`~tadreamer.sim.join.ground_join`, ``radius`` and ``ride_height`` its body's)."""
     P = route.positions
     a, b = P[:-1], P[1:]
     ab = b - a
@@ -78,6 +91,8 @@ def _rest_of_route(route: Waypoints, p: FloatArray, yaw: float, mode: Mode | Non
         )
     if mode is None:
         mode = route.modes[k] if u[k] < 0.5 else route.modes[k + 1]
+    if scene is not None and mode is Mode.GROUND:
+        after = ground_join(scene, P, route.modes, p, after, radius, ride_height)
     positions = np.vstack([p, P[after]])
     seg = np.linalg.norm(np.diff(positions, axis=0), axis=1)
     keep = np.concatenate([[True], seg > 1e-6])
