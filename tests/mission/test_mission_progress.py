@@ -7,44 +7,40 @@ import pytest
 
 from tadreamer.errors import ConfigError
 from tadreamer.mission import MissionConfig, decide
-from tadreamer.mission.progress import PROGRESS_M, RouteProgress, to_go
+from tadreamer.mission.progress import PROGRESS_M, RouteProgress, along
 from tadreamer.mission.reimagine import why_reimagine
-from tadreamer.types import Mode, Waypoints
+
+ROUTE = np.array([[0.0, 0.0, 0.25], [3.0, 4.0, 0.25], [3.0, 6.0, 0.25]])
 
 
-def _route(*xy: tuple[float, float]) -> Waypoints:
-    p = np.array([[x, y, 0.25] for x, y in xy])
-    n = len(p)
-    return Waypoints.from_arrays("world", np.arange(n, dtype=float), p, np.zeros(n), [Mode.GROUND] * n)
+def test_along_is_the_robots_foot_on_the_route_and_the_routes_length():
+    assert along(ROUTE, np.array([3.2, 5.0, 0.25])) == pytest.approx((6.0, 7.0))
+    assert along(ROUTE, np.array([-1.0, -1.0, 0.25]))[0] == 0.0
+    assert along(ROUTE[:1], ROUTE[0]) == (0.0, 0.0)
 
 
-def test_to_go_is_the_path_from_the_robot_through_the_waypoints_left():
-    assert to_go(_route((0.0, 0.0), (3.0, 4.0), (3.0, 6.0))) == pytest.approx(7.0)
-    assert to_go(_route((1.0, 1.0))) == 0.0
-
-
-def _after(to_go_m: list[float], rounds: list[int] | None = None) -> RouteProgress:
+def _after(along_m: list[float], rounds: list[int] | None = None) -> RouteProgress:
     track = RouteProgress()
-    for k, m in enumerate(to_go_m):
-        track = track.update(m, 0 if rounds is None else rounds[k])
+    for k, m in enumerate(along_m):
+        track = track.update(m, 7.0, 0 if rounds is None else rounds[k])
     return track
 
 
 def test_iterations_that_gain_less_than_the_threshold_count_until_the_limit():
-    creeping = [6.0, 5.95, 5.9, 5.97, 5.92]  # square seed 0: a few cm per partial plan
+    creeping = [1.0, 1.05, 1.1, 1.03, 1.08]  # square seed 0: a few cm per partial plan
     track = _after(creeping)
-    assert track.idle == 4 and track.best_m == 6.0
+    assert track.idle == 4 and track.best_m == 1.0
     reason = track.stuck(4)
-    assert reason is not None and "4 iterations in a row" in reason and "6.00 m still to go" in reason
+    assert reason is not None and "4 iterations in a row" in reason and "(1.00 of its 7.00 m)" in reason
     assert track.stuck(5) is None
     assert track.stuck(0) is None  # stall_iterations = 0: never
 
 
 def test_progress_or_a_new_route_starts_the_count_over():
-    gaining = [6.0, 5.9, 5.8, 6.0 - PROGRESS_M - 0.01]  # slow, but it adds up
-    assert _after(gaining).idle == 0 and _after(gaining).best_m == pytest.approx(5.74)
-    assert _after([6.0, 6.0, 6.0, 6.0, 6.0], rounds=[0, 0, 0, 1, 1]).idle == 1  # re-imagined at the 4th
-    assert _after([6.0, 6.0, 6.0, 6.0, 6.0]).stuck(4) is not None
+    gaining = [1.0, 1.1, 1.2, 1.0 + PROGRESS_M + 0.01]  # slope seed 4 crept 0.1 m per iteration
+    assert _after(gaining).idle == 0 and _after(gaining).best_m == pytest.approx(1.26)
+    assert _after([1.0, 1.0, 1.0, 1.0, 1.0], rounds=[0, 0, 0, 1, 1]).idle == 1  # re-imagined at the 4th
+    assert _after([1.0, 1.0, 1.0, 1.0, 1.0]).stuck(4) is not None
 
 
 def test_no_progress_is_a_reason_to_re_imagine_after_the_others():
@@ -72,7 +68,7 @@ def _decide(**kw):
 
 
 def test_no_progress_with_the_budget_spent_stops_with_its_reason():
-    why = "4 iterations in a row brought the robot no 0.25 m closer along the route (5.20 m still to go)"
+    why = "4 iterations in a row brought the robot no 0.25 m farther along the route (5.20 of its 12.00 m)"
     d = _decide(no_progress=f"{why}; the re-imagination budget is spent (2 of max_reimaginations = 2)")
     assert d.action == "stop" and d.reason.startswith("4 iterations in a row")
     assert "budget is spent" in d.reason

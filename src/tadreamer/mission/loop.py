@@ -50,7 +50,7 @@ from tadreamer.frames import FloatArray, Frame, invert_transform, transform_poin
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.look import look_target, look_toward
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
-from tadreamer.mission.progress import RouteProgress, to_go
+from tadreamer.mission.progress import RouteProgress, along
 from tadreamer.mission.recalibrate import Recalibration, recalibrate
 from tadreamer.mission.reimagine import Reimagination, ReimaginationSpend, reimagine_here, why_reimagine
 from tadreamer.mission.replan import (
@@ -433,7 +433,7 @@ def run_mission(
                 braking = 0.0 if stopping is None else float(stopping.t[-1])
                 done_on_command, whole_route, no_plan = 0.0, False, None
         seconds = {"map_update_s": map_s, "calibrate_s": t_cal - t_iter, "plan_s": t_plan - t_cal}
-        advance = advance.update(to_go(remaining), spend.count)
+        advance = advance.update(*along(route_world.positions, p_cmd), spend.count)
         stuck = advance.stuck(cfg.stall_iterations) if cfg.loop == "closed" and no_plan is None else None
         # 1b. re-imagine instead of executing when this imagination no longer serves
         voided = (voiding or "must not use") if recal.calibration.must_not_use else None
