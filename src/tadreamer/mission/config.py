@@ -22,6 +22,8 @@ the run config's unified schema takes it over::
                                # cannot be planned or the calibration is voided (0: never)
     refine_goal_m = 3.0        # re-imagine once this close (m, x-y) to the goal, or on arriving
                                # there, to refine it (counts in max_reimaginations; 0: never)
+    stall_iterations = 4       # this many iterations in a row no closer along the route:
+                               # re-imagine, or stop once the budget is spent (0: never)
     [mission.sim]              # the simulated world `tadreamer mission` runs in
     scenario = "red-box-2"
     seed = 0
@@ -44,7 +46,7 @@ LOOPS = ("closed", "open")
 RECALIBRATE = ("warm", "cold")
 MODES = ("strict", "repair")
 #: Keys where 0 means "off" (every other number must be > 0).
-ZERO_ALLOWED = ("plan_frames", "focus_m", "max_reimaginations", "refine_goal_m")
+ZERO_ALLOWED = ("plan_frames", "focus_m", "max_reimaginations", "refine_goal_m", "stall_iterations")
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,7 @@ class MissionConfig:
     modes: str = "strict"
     max_reimaginations: int = 2
     refine_goal_m: float = 3.0
+    stall_iterations: int = 4
 
     def __post_init__(self) -> None:
         for name, choices in (("loop", LOOPS), ("recalibrate", RECALIBRATE), ("modes", MODES)):
