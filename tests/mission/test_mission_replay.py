@@ -155,7 +155,10 @@ def test_mission_bag_replans_over_the_recording_and_says_what_can_be_checked(sam
     recorded = {round(s["t"], 6): s["position"] for s in executed["samples"]}
     for it in range(1, summary["iterations"]):
         record = json.loads((out / "mission" / f"iter-{it}" / "map.json").read_text())
-        assert record["new_voxels"] > 0
+        this = json.loads((out / "mission" / f"iter-{it}" / "iteration.json").read_text())
+        # (a re-imagination, e.g. the goal refinement near the goal, executes nothing: its map
+        # update is the frame it imagined from, the recording's cloud the last iteration added)
+        assert record["new_voxels"] > 0 or this["stopped_by"] == "re-imagination"
         # the robot left the command: the loop planned from where it was recorded, not from the command
         start = json.loads((out / "mission" / f"iter-{it}" / "iteration.json").read_text())
         assert start["brake_s"] == 0.0
