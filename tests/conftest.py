@@ -13,6 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Property tests draw the same examples on every run and machine (tests are deterministic);
+# a failure found once is a failure every time, not a flake that a rerun hides.
+settings.register_profile("tadreamer", derandomize=True, print_blob=True)
+settings.load_profile("tadreamer")
 
 #: Public sample data shipped beside the repository (see shared/data/README.md).
 SHARED_DATA = Path(
