@@ -77,3 +77,13 @@ def test_a_stop_from_outside_or_the_world_yields_to_a_reached_goal_and_a_collisi
     assert _decide(finished=True, goal_offset=AT_GOAL, **outside).action == "reached"
     assert _decide(collision=True, **outside).reason == "collision"
     assert _decide(**outside).reason == "cancelled"
+
+
+def test_no_progress_with_the_budget_spent_stops_with_its_reason():
+    why = "4 iterations in a row brought the robot no 0.25 m farther along the route (5.20 of its 12.00 m)"
+    d = _decide(no_progress=f"{why}; the re-imagination budget is spent (2 of max_reimaginations = 2)")
+    assert d.action == "stop" and d.reason.startswith("4 iterations in a row")
+    assert "budget is spent" in d.reason
+    assert _decide(no_progress=why, finished=True, goal_offset=np.zeros(3)).action == "reached"
+    assert _decide(no_progress=why, collision=True).reason == "collision"
+    assert _decide(no_progress=None).action == "continue"

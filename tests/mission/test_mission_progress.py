@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tadreamer.errors import ConfigError
-from tadreamer.mission import MissionConfig, decide
+from tadreamer.mission import MissionConfig
 from tadreamer.mission.progress import PROGRESS_M, RouteProgress, along
 from tadreamer.mission.reimagine import why_reimagine
 
@@ -49,32 +49,6 @@ def test_no_progress_is_a_reason_to_re_imagine_after_the_others():
     assert why_reimagine("blocked", None, "4 iterations").startswith("the route ahead cannot be planned")
     assert why_reimagine(None, "low-overlap", "4 iterations").startswith("the calibration is voided")
     assert why_reimagine(None, None) is None
-
-
-def _decide(**kw):
-    args = {
-        "finished": False,
-        "goal_offset": np.array([2.0, 0.0, 0.0]),
-        "mode_ok": True,
-        "tolerance": 0.5,
-        "collision": False,
-        "iterations": 1,
-        "robot_s": 1.0,
-        "wall_s": 1.0,
-        "config": MissionConfig(),
-    }
-    args.update(kw)
-    return decide(**args)
-
-
-def test_no_progress_with_the_budget_spent_stops_with_its_reason():
-    why = "4 iterations in a row brought the robot no 0.25 m farther along the route (5.20 of its 12.00 m)"
-    d = _decide(no_progress=f"{why}; the re-imagination budget is spent (2 of max_reimaginations = 2)")
-    assert d.action == "stop" and d.reason.startswith("4 iterations in a row")
-    assert "budget is spent" in d.reason
-    assert _decide(no_progress=why, finished=True, goal_offset=np.zeros(3)).action == "reached"
-    assert _decide(no_progress=why, collision=True).reason == "collision"
-    assert _decide(no_progress=None).action == "continue"
 
 
 def test_stall_iterations_is_a_mission_key_and_zero_turns_it_off():
