@@ -148,25 +148,58 @@ class ReplayImagination:
     label: str
 
 
+#: The tracking bounds (m) the ROS node and a bag replay keep clear by default (a recording and a
+#: robot's topics state none; a plan that keeps only the radius lets a body that strays touch what it
+#: passes): the simulated world's tracking model's (SimWorldConfig ``lateral_error_m`` while rolling,
+#: ``air_error_m`` while flying), with which every mission benchmark ran. A robot's own go in the run
+#: config's ``[plan.robot.ground] tracking_error`` and ``[plan.robot.air] tracking_error``.
+DEFAULT_TRACKING_M: dict[str, float] = {"ground": 0.05, "air": 0.08}
+
+
+def config_robot(config: Path, scenario: Any) -> Any:
+    """The robot a replay or the ROS node plans for: ``scenario``'s (radius, ride and body height)
+    with the tracking bounds :data:`DEFAULT_TRACKING_M`, the run config's ``[plan.robot]`` table (or
+    the robot TOML file ``[plan] robot`` names, relative to the config) over it key by key; a bad
+    key is one error naming the file and ``plan.robot.KEY``."""
+    from tadreamer.errors import ConfigError
+    from tadreamer.experiments.mission_bench import robot_for
+    from tadreamer.io.tomlfile import read_toml
+
+    plan = read_toml(config, "config file", lambda f, msg: ConfigError(f"{f}: {msg}")).get("plan", {})
+    table = plan.get("robot") if isinstance(plan, dict) else None
+    source = str(config)
+    if isinstance(table, str):
+        path = config.parent / table
+        source = str(path)
+        table = read_toml(path, "robot file", lambda f, msg: ConfigError(f"{f}: {msg}"))
+    elif table is not None and not isinstance(table, dict):
+        raise ConfigError(f"{config}: plan.robot: must be a path or a table, got {table!r}")
+    table = dict(table or {})
+    for mode, bound in DEFAULT_TRACKING_M.items():  # under the file's own keys
+        given = table.get(mode, {})
+        table[mode] = {"tracking_error": bound, **given} if isinstance(given, dict) else given
+    return robot_for(scenario, table=table, source=source)
+
+
 def replay_imagination(config: Path, spec: Any) -> ReplayImagination:
     """The imagination of a replay, as `tadreamer mission` and `tadreamer ros` build it: the run
     config's ``[imagine]`` backends (checked and built now), else the ``SimImaginer`` of the
-    ``[mission.sim]`` scenario and seed (``"source": "sim"``); the robot is that scenario's."""
-    from tadreamer.experiments.mission_bench import robot_for
+    ``[mission.sim]`` scenario and seed (``"source": "sim"``); the robot is that scenario's with
+    the config's ``[plan.robot]`` over it (:func:`config_robot`)."""
     from tadreamer.pipeline.mission import stage_imaginer
     from tadreamer.sim.scenarios import get_scenario
     from tadreamer.sim.world import SimImaginer
 
     sc = get_scenario(spec.scenario)
+    robot = config_robot(config, sc)
     stage = stage_imaginer(config, scenario=spec.scenario)
     if stage is not None:
         kind = "simulated" if stage.simulated else "models"
-        return ReplayImagination(
-            stage.fresh, robot_for(sc), sc.instruction, f"the config's [imagine] backends ({kind})"
-        )
+        label = f"the config's [imagine] backends ({kind})"
+        return ReplayImagination(stage.fresh, robot, sc.instruction, label)
     return ReplayImagination(
         lambda _folder: SimImaginer(sc, spec.seed),
-        robot_for(sc),
+        robot,
         sc.instruction,
         f"sim backends: {spec.scenario}, seed {spec.seed}",
     )

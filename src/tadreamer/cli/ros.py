@@ -131,21 +131,23 @@ def _recorded_mission(
 
 def _imaginers(config: Path, scenario: str, seed: int) -> tuple[Any, Any, str]:
     """A fresh imaginer per mission (``imaginer_for(folder)``: its imagine rounds under
-    ``folder``, None for none kept), the scenario's robot and what the node imagines through:
-    the config's [imagine] backends (the same factory as `tadreamer mission`), else the sim
-    imaginer of the scenario from ``seed``."""
-    from tadreamer.experiments.mission_bench import robot_for
+    ``folder``, None for none kept), the robot (the scenario's, the config's ``[plan.robot]`` over
+    it, default tracking bounds: :func:`~tadreamer.cli.replay.config_robot`) and what the node
+    imagines through: the config's [imagine] backends (the same factory as `tadreamer mission`),
+    else the sim imaginer of the scenario from ``seed``."""
+    from tadreamer.cli.replay import config_robot
     from tadreamer.pipeline.mission import stage_imaginer
     from tadreamer.sim.scenarios import get_scenario
     from tadreamer.sim.world import SimImaginer
 
     sc = get_scenario(scenario)
+    robot = config_robot(config, sc)
     stage = stage_imaginer(config, scenario=scenario)
     if stage is not None:
         kind = "simulated" if stage.simulated else "models"
-        return stage.fresh, robot_for(sc), f"the config's [imagine] backends ({kind})"
+        return stage.fresh, robot, f"the config's [imagine] backends ({kind})"
     label = f"the sim imaginer: {scenario}, seed {seed}"
-    return (lambda _folder: SimImaginer(sc, seed)), robot_for(sc), label
+    return (lambda _folder: SimImaginer(sc, seed)), robot, label
 
 
 def register(app: typer.Typer) -> None:

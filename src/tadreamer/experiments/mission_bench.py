@@ -41,6 +41,7 @@ __all__ = [
     "MissionBench",
     "MissionBenchOptions",
     "judge",
+    "robot_for",
     "run_cell",
     "run_mission_bench",
 ]
@@ -182,11 +183,16 @@ def simulated_mission(
     return result, checks, goal_error
 
 
-def robot_for(scenario: Any, world: Any = None) -> Any:
+def robot_for(
+    scenario: Any, world: Any = None, table: dict[str, Any] | None = None, source: str | None = None
+) -> Any:
     """The scenario's robot (radius, ride height = camera height, body height), as the demo's;
     with ``world`` (a :class:`~tadreamer.sim.world.SimWorldConfig`) its tracking bounds too
     (``ground.tracking_error`` = the lateral error, ``air.tracking_error`` = the position error),
-    so that the plan keeps them clear (:mod:`tadreamer.planning.clearance`)."""
+    so that the plan keeps them clear (:mod:`tadreamer.planning.clearance`); without, none (the
+    planner's default). ``table`` (a run config's ``[plan.robot]``, read from ``source``) goes over
+    all of it key by key; an error names ``source`` and ``plan.robot.KEY``. The ROS node and a bag
+    replay plan for :func:`tadreamer.cli.replay.config_robot` (stated default bounds)."""
     from tadreamer.planning import robot_config_from_dict
 
     r = float(scenario.robot_radius)
@@ -194,7 +200,18 @@ def robot_for(scenario: Any, world: Any = None) -> Any:
     if world is not None:
         data["ground"] = {"tracking_error": float(world.lateral_error_m)}
         data["air"] = {"tracking_error": float(world.air_error_m)}
+    if table:
+        return robot_config_from_dict(_merged(data, table), source, prefix="plan.robot")
     return robot_config_from_dict(data)
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` on ``base``, tables merged key by key (a TOML table over the defaults)."""
+    out = dict(base)
+    for key, value in over.items():
+        inner = out.get(key)
+        out[key] = _merged(inner, value) if isinstance(inner, dict) and isinstance(value, dict) else value
+    return out
 
 
 def judge(world: Any, tolerance: float) -> tuple[dict[str, bool], float]:
