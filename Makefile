@@ -42,9 +42,10 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
-# The whole pipeline offline on a simulated scenario with the sim backends (no key, GPU or network);
-# prints a summary, the ground-truth verdict and the report's path. Run again, it resumes (every stage
-# skipped). Installs only the base dependencies (no torch, Ray or DA3).
+# A closed-loop mission offline on a simulated scenario with the sim backends (no key, GPU or
+# network); prints the loop's outcome, the report's path and the ground-truth verdict (exit 0, reached
+# or missed). `tadreamer demo --loop open` is the paper's one-shot pipeline. Installs only the base
+# dependencies (no torch, Ray or DA3).
 demo: $(DEMO_STAMP)
 	$(PY) -m tadreamer demo
 

@@ -42,7 +42,8 @@ def failing_pipeline(monkeypatch, tmp_path):
 
 
 def test_a_failed_demo_prints_two_lines_and_no_config(failing_pipeline, tmp_path):
-    result = runner.invoke(app, ["demo", "--scenario", "notice", "--out", str(tmp_path / "d")])
+    args = ["demo", "--loop", "open", "--scenario", "notice", "--out", str(tmp_path / "d")]
+    result = runner.invoke(app, args)
     assert result.exit_code == 1
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 2, lines
@@ -53,6 +54,6 @@ def test_a_failed_demo_prints_two_lines_and_no_config(failing_pipeline, tmp_path
 
 
 def test_show_config_prints_the_effective_config(failing_pipeline, tmp_path):
-    args = ["demo", "--scenario", "notice", "--out", str(tmp_path / "d"), "--show-config"]
+    args = ["demo", "--loop", "open", "--scenario", "notice", "--out", str(tmp_path / "d"), "--show-config"]
     result = runner.invoke(app, args)
     assert result.exit_code == 1 and "effective config:" in result.output and '"imagine"' in result.output

@@ -1,5 +1,7 @@
-"""`make demo` installs only the base dependencies: the demo's whole path (a simulated observation,
-every stage with the sim backends, the judge, the report) imports none of the extras."""
+"""`make demo` installs only the base dependencies: the demo's whole path imports none of the
+extras, the closed loop's (`tadreamer demo`: the simulated world, the mission, the judge, the
+report) and the one-shot pipeline's (`--loop open`: a simulated observation, every stage with the
+sim backends, the judge, the report)."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 EXTRAS = ("torch", "ray", "depth_anything_3", "diffusers", "transformers", "moge", "open3d", "rerun",
           "pymavlink", "selenium", "pytest", "hypothesis")  # fmt: skip
 
-SCRIPT = """
+BLOCKER = """
 import importlib.abc, sys
 BLOCKED = set(sys.argv[1].split(","))
 class Block(importlib.abc.MetaPathFinder):
@@ -29,6 +31,9 @@ for name in list(sys.modules):
     if name.split(".")[0] in BLOCKED:
         del sys.modules[name]
 from pathlib import Path
+root = Path(sys.argv[2])
+"""
+SCRIPT = BLOCKER + """
 from tadreamer.experiments.demo import demo_config
 from tadreamer.experiments.verdict import sim_judge
 from tadreamer.pipeline import run_pipeline
@@ -36,7 +41,6 @@ from tadreamer.sim.camera import CameraConfig
 from tadreamer.sim.observation import ObservationConfig, write_observation
 from tadreamer.sim.scenarios import get_scenario
 from tadreamer.sim.tof import ToFConfig
-root = Path(sys.argv[2])
 config = ObservationConfig(camera=CameraConfig(48, 36), tof=ToFConfig(width=64, height=48), frames=2)
 write_observation(get_scenario("notice"), root / "source", config=config)
 camera = {"width": 48, "height": 36, "hfov_deg": 80.0, "fps": 4.0}
@@ -47,9 +51,23 @@ print("demo path ok without", sorted(BLOCKED))
 """
 
 
-def test_the_demo_path_imports_none_of_the_extras(tmp_path):
+CLOSED = BLOCKER + """
+import json
+import tadreamer.mission
+real = tadreamer.mission.MissionConfig
+tadreamer.mission.MissionConfig = lambda: real(max_iterations=2)  # the path, not the whole mission
+from tadreamer.cli.demo_closed import closed_demo
+closed_demo("red-box-1", root / "closed", seed=0, quiet=True, show_config=False)
+summary = json.loads((root / "closed" / "mission" / "summary.json").read_text())
+assert (root / "closed" / "report.html").is_file() and summary["judge"] and summary["iterations"] == 2
+print("demo path ok without", sorted(BLOCKED))
+"""
+
+
+@pytest.mark.parametrize("script", [CLOSED, SCRIPT], ids=["closed", "open"])
+def test_the_demo_path_imports_none_of_the_extras(tmp_path, script):
     run = subprocess.run(
-        [sys.executable, "-c", SCRIPT, ",".join(EXTRAS), str(tmp_path)],
+        [sys.executable, "-c", script, ",".join(EXTRAS), str(tmp_path)],
         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
              "TADREAMER_CACHE_DIR": str(tmp_path / "cache")},
         capture_output=True, text=True, timeout=600,

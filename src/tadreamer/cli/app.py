@@ -120,7 +120,7 @@ class CommandEntry:
 COMMANDS: dict[str, CommandEntry] = {
     "demo": CommandEntry(
         "tadreamer.cli.demo",
-        "The whole pipeline on a simulated scenario with the sim backends (offline; labelled simulated).",
+        "A closed-loop mission on a simulated scenario with the sim backends (offline; labelled simulated).",
     ),
     "run": CommandEntry(
         "tadreamer.cli.run",

@@ -1,5 +1,6 @@
-"""`tadreamer demo`: the whole pipeline on a simulated scenario with the sim backends (no key, GPU or
-network). Everything it writes is labelled simulated."""
+"""`tadreamer demo`: a mission on a simulated scenario with the sim backends (no key, GPU or
+network): the closed loop by default, the paper's one-shot pipeline with ``--loop open``.
+Everything it writes is labelled simulated."""
 
 from __future__ import annotations
 
@@ -12,25 +13,27 @@ import typer
 from tadreamer.cli.common import err_console, handle_errors
 from tadreamer.experiments.demo import DEFAULT_SCENARIO
 
-_SUMMARY = "The whole pipeline on a simulated scenario with the sim backends (offline; labelled simulated)."
+_SUMMARY = (
+    "A closed-loop mission on a simulated scenario with the sim backends (offline; labelled simulated)."
+)
 _HELP = "\n\n".join(
     [
         _SUMMARY,
-        "Renders the scenario's observation (`tadreamer sim render`, a 96×72 camera), then runs "
-        "`tadreamer run` on it with the sim VLM (a scripted judge reading ground-truth labels), sim "
-        "videos (Table I failure rates), sim reconstruction and the scenario's robot. Prints a summary "
-        "table, the ground-truth verdict (goal reached, collision-free against the exact scene, modes "
-        "as expected: the terms of `tadreamer bench pipeline`) and the report's path. "
-        f"Default scenario: {DEFAULT_SCENARIO} (a barrier to fly over; its "
-        "first round is rejected and corrected).",
-        "Running it again on the same OUT resumes that run: every stage whose inputs are unchanged is "
-        "skipped.",
-        "--loop closed runs the closed loop instead (`tadreamer mission` in the scenario's simulated "
-        "world from the seed: execute, observe, re-calibrate, replan as the map grows) into "
-        "runs/demo-SCENARIO-closed: OUT/mission/ and a report with the mission section and the "
-        "ground-truth verdict; it runs again from the start each time. The default stays the paper's "
-        "one-shot pipeline (--loop open) until the closed loop reaches every scenario's goal "
-        "(docs/benchmarks.md).",
+        "By default the closed loop (`tadreamer mission` in the scenario's simulated world from the "
+        "seed): the robot imagines its route from the first frame (the sim imagination model), then "
+        "executes part of the plan, observes (ToF cloud, frame, odometry), grows the measured map, "
+        "re-calibrates and replans, and re-imagines when the route is blocked or to refine the goal. "
+        "Writes OUT/observation/, OUT/mission/ (iter-K/ per iteration, executed.json, truth.json, "
+        "summary.json) and OUT/report.html with the mission section; runs again from the start each "
+        "time. Prints the loop's outcome, the report's path and the ground-truth verdict (goal "
+        "reached within 0.5 m, collision-free against the exact scene, modes as expected: the terms "
+        "of `tadreamer bench mission`). A mission that misses its goal still ends with its verdict "
+        "(MISSED) and exit 0, as the one-shot demo does; `tadreamer mission` exits 1 on it. "
+        f"Default scenario: {DEFAULT_SCENARIO} (a barrier to fly over).",
+        "--loop open runs the paper's one-shot pipeline instead (`tadreamer run` on the scenario's "
+        "rendered observation: sim VLM, five sim videos per round with Table I's failure rates, sim "
+        "reconstruction, one plan) into runs/demo-SCENARIO-open, with a summary table; running it "
+        "again on the same OUT resumes it (unchanged stages are skipped).",
     ]
 )
 
@@ -47,50 +50,64 @@ def demo_command(
     ] = DEFAULT_SCENARIO,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", metavar="DIR", help="Run folder. Default: runs/demo-SCENARIO."),
+        typer.Option(
+            "--out",
+            "-o",
+            metavar="DIR",
+            help="Run folder. Default: runs/demo-SCENARIO (--loop open: runs/demo-SCENARIO-open).",
+        ),
     ] = None,
     seed: Annotated[
         int, typer.Option("--seed", metavar="S", min=0, help="Seed (imagine and sensor noise).")
     ] = 0,
     rerun: Annotated[
-        bool, typer.Option("--rerun", help="Also write OUT/run.rrd for the Rerun viewer (extra \\[viz]).")
+        bool,
+        typer.Option("--rerun", help="--loop open: also write OUT/run.rrd for the Rerun viewer (\\[viz])."),
     ] = False,
     loop: Annotated[
         str,
         typer.Option(
             "--loop",
             metavar="closed|open",
-            help="'open': the paper's one-shot pipeline (`tadreamer run`); 'closed': the closed-loop "
-            "mission (`tadreamer mission`).",
+            help="'closed' (the default): the closed-loop mission (`tadreamer mission`); 'open': the "
+            "paper's one-shot pipeline (`tadreamer run`).",
         ),
-    ] = "open",
+    ] = "closed",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
     show_config: Annotated[
-        bool, typer.Option("--show-config", help="Print the effective config on stderr (it is in run.json).")
+        bool,
+        typer.Option(
+            "--show-config",
+            help="Print the effective config on stderr: the loop's \\[mission] settings (also in "
+            "mission/summary.json); --loop open: the run config (also in run.json).",
+        ),
     ] = False,
 ) -> None:
-    from tadreamer.cli.run import execute, print_summary
-    from tadreamer.experiments.demo import demo_config, write_demo_observation
+    from tadreamer.errors import ConfigError
     from tadreamer.sim.scenarios import get_scenario
-    from tadreamer.sim.workers import warm_up
 
     name = get_scenario(scenario).name  # unknown names list the valid ones
     if loop not in ("closed", "open"):
-        from tadreamer.errors import ConfigError
-
         raise ConfigError(f"--loop must be closed or open, got {loop!r}")
     if loop == "closed":
+        if rerun:
+            raise ConfigError("--rerun writes the one-shot pipeline's Rerun file: use it with --loop open")
         from tadreamer.cli.demo_closed import closed_demo
 
-        if rerun:
-            from tadreamer.errors import ConfigError
-
-            raise ConfigError("--rerun writes the one-shot pipeline's Rerun file: use it with --loop open")
-
-        target = out if out is not None else Path("runs") / f"demo-{name}-closed"
+        target = out if out is not None else Path("runs") / f"demo-{name}"
         closed_demo(name, target, seed=seed, quiet=quiet, show_config=show_config)
         return
-    target = out if out is not None else Path("runs") / f"demo-{name}"
+    target = out if out is not None else Path("runs") / f"demo-{name}-open"
+    open_demo(name, target, seed, rerun=rerun, quiet=quiet, show_config=show_config)
+
+
+def open_demo(name: str, target: Path, seed: int, *, rerun: bool, quiet: bool, show_config: bool) -> None:
+    """The paper's one-shot pipeline (`tadreamer run`) on ``name``'s rendered observation into
+    ``target``, resumed when ``target`` holds its run; the summary table and the verdict."""
+    from tadreamer.cli.run import execute, print_summary
+    from tadreamer.experiments.demo import demo_config, write_demo_observation
+    from tadreamer.sim.workers import warm_up
+
     resume = (target / "run.json").is_file()
     if resume and not quiet:
         err_console.print(f"{target} holds a demo run: resuming it (unchanged stages are skipped)")

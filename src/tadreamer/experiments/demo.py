@@ -1,6 +1,7 @@
-"""The demo's setup, shared by ``tadreamer demo`` and ``tadreamer bench pipeline``: a scenario's
-simulated observation with a small camera, and the run config that drives the whole pipeline on it
-with the sim backends and the scenario's robot. Everything it makes is labelled simulated."""
+"""The one-shot demo's setup, shared by ``tadreamer demo --loop open`` and ``tadreamer bench
+pipeline``: a scenario's simulated observation with a small camera, and the run config that drives
+the whole pipeline on it with the sim backends and the scenario's robot. Everything it makes is
+labelled simulated."""
 
 from __future__ import annotations
 
