@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from tadreamer.errors import TadreamerError
 from tadreamer.frames import FloatArray, Frame
+from tadreamer.mission.maps import MapBuilds
 from tadreamer.mission.measured_map import MeasuredMap
 from tadreamer.planning import RobotConfig, build_map, plan
 from tadreamer.planning.mapping import PlanningMap
@@ -187,11 +188,14 @@ def plan_with_seen_floor(
     mode: Mode,
     warm: Trajectory | None,
     notes: list[str] | None,
+    builds: MapBuilds | None = None,
 ) -> PlanResult:
     """The plan through ``waypoints`` on ``world`` (built from ``measured`` with ``imagined``; the
     robot in ``mode``); when it fails, the plan on that map plus the :func:`seen_floor` around the
     route's ground waypoints (within the landing search radius), whose note goes to ``notes``.
-    Raises the first failure when there is no such floor or the plan fails on it too."""
+    Raises the first failure when there is no such floor or the plan fails on it too.
+    ``builds``: the replan's maps (:class:`~tadreamer.mission.maps.MapBuilds`, on ``measured``
+    and ``imagined``), so that a floor map the replan built already is not built again."""
     try:
         return plan(world, waypoints, robot, modes=modes, warm_start=warm)
     except TadreamerError as first:
@@ -200,15 +204,15 @@ def plan_with_seen_floor(
         if len(floor) == 0:
             raise
         cloud, viewpoints = with_floor(measured.cloud(), measured.viewpoints, floor)
+        start = waypoints[0].position if mode is Mode.GROUND else None
         try:
-            again = build_map(
-                cloud,
-                robot,
-                include=waypoints.positions,
-                viewpoints=viewpoints,
-                start=waypoints[0].position if mode is Mode.GROUND else None,
-                imagined=imagined,
-            )
+            if builds is not None:
+                again = builds.build(waypoints.positions, start, (cloud, viewpoints, floor))
+            else:
+                include = waypoints.positions
+                again = build_map(
+                    cloud, robot, include=include, viewpoints=viewpoints, start=start, imagined=imagined
+                )
             result = plan(again, waypoints, robot, modes=modes, warm_start=warm)
         except TadreamerError:
             raise first from None

@@ -51,6 +51,7 @@ from tadreamer.mission.approach import REFINE_REASON, Fallback, refine_due, refi
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.floor import plan_with_seen_floor
 from tadreamer.mission.look import look_target, look_toward
+from tadreamer.mission.maps import MapBuilds
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
 from tadreamer.mission.progress import RouteProgress, along
 from tadreamer.mission.recalibrate import Recalibration, recalibrate
@@ -61,13 +62,14 @@ from tadreamer.mission.replan import (
     decision_time,
     ground_on_map,
     join,
+    near_xy,
     remaining_waypoints,
     state_at,
     tail,
 )
 from tadreamer.mission.stop import refine_stop
 from tadreamer.mission.world import Imagination, Imaginer, World
-from tadreamer.planning import RobotConfig, build_map, plan
+from tadreamer.planning import RobotConfig, plan
 from tadreamer.planning.planner import PlanResult
 from tadreamer.reconstruct import fuse_reconstruction, reconstruction_waypoints
 from tadreamer.robot_state import Execution, Sensing
@@ -616,20 +618,14 @@ def _plan(
     n = len(waypoints)
     first_error: str | None = None
     tried: list[str] = []
+    builds = MapBuilds(measured, imagined, robot)  # a prefix selecting what the route did: its map
     for count in _prefix_lengths(n) if cfg.loop == "closed" else [n]:
         wps = Waypoints(waypoints.frame, waypoints.items[:count])
         try:
-            world_map = build_map(
-                measured.cloud(),
-                robot,
-                include=wps.positions,
-                viewpoints=measured.viewpoints,
-                start=wps[0].position if mode is Mode.GROUND else None,
-                imagined=imagined,
-            )
+            world_map = builds.build(wps.positions, wps[0].position if mode is Mode.GROUND else None)
             if cfg.loop == "closed":  # a failed plan is tried again on the floor seen empty above
                 args = (world_map, measured, wps, imagined, robot, cfg.modes, mode, warm, notes)
-                return plan_with_seen_floor(*args), first_error, count
+                return plan_with_seen_floor(*args, builds=builds), first_error, count
             return plan(world_map, wps, robot, modes=cfg.modes, warm_start=warm), first_error, count
         except TadreamerError as exc:
             first_error = first_error or str(exc)
@@ -655,7 +651,12 @@ def unmeasured(points: FloatArray, measured: FloatArray, gap: float) -> FloatArr
     front of the robot)."""
     if len(measured) == 0 or len(points) == 0:
         return points
-    d, idx = cKDTree(measured[:, :2]).query(points[:, :2], k=8, distance_upper_bound=gap)
+    measured = near_xy(measured, points, gap)  # only these can be within ``gap`` of a point
+    if len(measured) == 0:
+        return np.asarray(points, dtype=np.float64)
+    # (an unbalanced tree builds in half the time; the 8 nearest are the same)
+    tree = cKDTree(measured[:, :2], balanced_tree=False, compact_nodes=False)
+    d, idx = tree.query(points[:, :2], k=8, distance_upper_bound=gap)
     near = np.isfinite(d)
     z = np.where(near, measured[np.minimum(idx, len(measured) - 1), 2], -np.inf).max(axis=1)
     phantom = near.any(axis=1) & (points[:, 2] > z + PHANTOM_M)

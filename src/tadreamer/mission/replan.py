@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from tadreamer.frames import FloatArray, Frame
@@ -29,6 +30,7 @@ __all__ = [
     "decision_time",
     "ground_on_map",
     "join",
+    "near_xy",
     "remaining_waypoints",
     "state_at",
     "tail",
@@ -103,8 +105,7 @@ def ground_on_map(
     if not ground.any() or len(points) == 0:
         return route
     P = route.positions.copy()
-    tree = cKDTree(points[:, :2])
-    near = tree.query_ball_point(P[ground, :2], radius)
+    near = _within_xy(points, P[ground, :2], radius)
     z = P[ground, 2].copy()
     last: float | None = None
     for k, idx in enumerate(near):  # one short list per waypoint
@@ -116,6 +117,46 @@ def ground_on_map(
             z[k] = max(z[k], last)
     P[ground, 2] = z
     return route.with_positions(P)
+
+
+def _within_xy(points: FloatArray, centres: FloatArray, radius: float) -> list[NDArray[np.intp]]:
+    """Per centre (K, 2) the indices of ``points`` (N, ≥2) within ``radius`` (x-y, inclusive):
+    the ball query a KD-tree over the whole map gave, for a handful of centres without building
+    one (that took 0.12 s a replan on a 300 k-point map). The same squared distance as the
+    tree's, ``dx² + dy²`` against ``radius²``; a box around the centres first (1 µm wider: it
+    only narrows the candidates)."""
+    if len(centres) == 0:
+        return []
+    lo, hi = centres.min(axis=0) - radius - 1e-6, centres.max(axis=0) + radius + 1e-6
+    x, y = points[:, 0], points[:, 1]
+    box = np.flatnonzero((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]))
+    bx, by = x[box], y[box]
+    r2 = radius * radius
+    out = []
+    for cx, cy in centres:  # a handful of waypoints
+        dx, dy = bx - cx, by - cy
+        out.append(box[dx * dx + dy * dy <= r2])
+    return out
+
+
+def near_xy(points: FloatArray, around: FloatArray, reach: float) -> FloatArray:
+    """The ``points`` (N, 3) that may lie within ``reach`` (m, x-y) of one of ``around`` (K, ≥2):
+    those in a cell of ``reach`` within two cells of a cell holding one of ``around`` (a
+    superset: every point within ``reach`` is one, whatever the rounding), in their order. A
+    KD-tree over these answers the queries of ``around`` within ``reach`` as one over all of
+    ``points`` does, and costs what the overlap costs, not the whole map."""
+    if len(points) == 0 or len(around) == 0:
+        return points[:0]
+    lo = around[:, :2].min(axis=0) - 3.0 * reach
+    cells = np.floor((around[:, :2] - lo) / reach).astype(np.int64)
+    shape = cells.max(axis=0) + 3
+    raster = np.zeros(tuple(shape), dtype=bool)
+    raster[cells[:, 0], cells[:, 1]] = True
+    raster = ndimage.binary_dilation(raster, structure=np.ones((5, 5), dtype=bool))
+    at = np.floor((points[:, :2] - lo) / reach).astype(np.int64)
+    inside = np.flatnonzero(np.all((at >= 0) & (at < shape), axis=1))
+    keep = inside[raster[at[inside, 0], at[inside, 1]]]
+    return points[keep]
 
 
 def decision_time(traj: Trajectory, horizon_m: float, horizon_s: float, settle_s: float) -> float:

@@ -37,7 +37,7 @@ from tadreamer.planning.terrain import SOURCE_IMAGINED, TerrainMap, build_terrai
 from tadreamer.planning.visibility import carve_free, overhead_shadow, point_origins, seen_from_below
 from tadreamer.types import PointCloud
 
-__all__ = ["MapTooLargeError", "PlanningMap", "build_map"]
+__all__ = ["MapSelection", "MapTooLargeError", "PlanningMap", "build_map", "build_selected", "select_map"]
 
 #: Without waypoints, coordinates larger than this (m) are mapped relative to a rounded local
 #: origin (UTM eastings, northings).
@@ -132,6 +132,34 @@ class PlanningMap:
         return out
 
 
+@dataclass(frozen=True, eq=False)
+class MapSelection:
+    """What of its inputs a map is built from (steps 1 and 2 of :func:`build_map`): the local
+    ``offset`` (3,), the cloud's points within the mission's corridor (``keep`` (N,)), the
+    imagined cloud's (``imagined_keep`` (M,), None without one) and the box ``lo``..``hi`` (3,
+    local, margins included). The waypoints enter a map through these alone, so two missions
+    with the same selection (on the same cloud, viewpoints, start and imagined cloud) have the
+    same map: a shorter route whose corridor holds the same points (:meth:`same`)."""
+
+    offset: FloatArray
+    keep: NDArray[np.bool_]
+    imagined_keep: NDArray[np.bool_] | None
+    lo: FloatArray
+    hi: FloatArray
+
+    def same(self, other: MapSelection) -> bool:
+        """Whether ``other`` selects exactly what this does (so builds the same map)."""
+        im_a, im_b = self.imagined_keep, other.imagined_keep
+        return (
+            np.array_equal(self.offset, other.offset)
+            and np.array_equal(self.lo, other.lo)
+            and np.array_equal(self.hi, other.hi)
+            and np.array_equal(self.keep, other.keep)
+            and (im_a is None) == (im_b is None)
+            and (im_a is None or np.array_equal(im_a, im_b))
+        )
+
+
 def build_map(
     cloud: PointCloud,
     robot: RobotConfig | None = None,
@@ -157,6 +185,20 @@ def build_map(
     large allocation when the grid would exceed ``planner.max_voxels``.
     """
     robot = robot or RobotConfig()
+    selection = select_map(cloud, robot, include, viewpoints=viewpoints, imagined=imagined)
+    return build_selected(selection, cloud, robot, viewpoints=viewpoints, start=start, imagined=imagined)
+
+
+def select_map(
+    cloud: PointCloud,
+    robot: RobotConfig,
+    include: ArrayLike | None = None,
+    *,
+    viewpoints: ArrayLike | None = None,
+    imagined: PointCloud | None = None,
+) -> MapSelection:
+    """Steps 1 and 2 of :func:`build_map` (its arguments): the inputs checked, the local origin,
+    the corridor and the grid's box, its size checked before anything large is allocated."""
     opts = robot.planner
     for name, c in (("the planner's map", cloud), ("the imagined cloud", imagined)):
         if c is not None and c.frame is not Frame.WORLD:
@@ -168,7 +210,6 @@ def build_map(
             "planner.unknown = 'occupied' needs the sensor viewpoints (no space is known to be free "
             "without them): pass viewpoints, or use planner.unknown = 'free'"
         )
-    t0 = time.perf_counter()
     extra_w = np.zeros((0, 3)) if include is None else np.asarray(include, dtype=np.float64).reshape(-1, 3)
     # 1. the local origin: every later number is relative to it (see _local_origin)
     offset = _local_origin(cloud.points, extra_w)
@@ -182,15 +223,39 @@ def build_map(
             f"no map point lies within planner.corridor = {opts.corridor:g} m of the mission"
         )
     im_pts = np.zeros((0, 3))
+    im_keep = None
     if imagined is not None and len(imagined):
         im_local = imagined.points - offset
-        im_pts = im_local[_corridor(im_local, extra, opts.corridor, opts.resolution)]
+        im_keep = _corridor(im_local, extra, opts.corridor, opts.resolution)
+        im_pts = im_local[im_keep]
     allp = np.concatenate([pts, im_pts, extra])
     lo = allp.min(axis=0) - opts.margin
     hi = allp.max(axis=0) + opts.margin
     hi[2] += robot.takeoff_height + robot.radius
     lo[2] -= robot.radius
     _check_size(lo, hi, robot, points, extra)
+    return MapSelection(offset, keep, im_keep, lo, hi)
+
+
+def build_selected(
+    selection: MapSelection,
+    cloud: PointCloud,
+    robot: RobotConfig,
+    *,
+    viewpoints: ArrayLike | None = None,
+    start: ArrayLike | None = None,
+    imagined: PointCloud | None = None,
+) -> PlanningMap:
+    """Steps 3 to 5 of :func:`build_map` on what :func:`select_map` selected (the same
+    ``cloud``, ``viewpoints`` and ``imagined``): the map itself."""
+    opts = robot.planner
+    t0 = time.perf_counter()
+    offset, keep, lo, hi = selection.offset, selection.keep, selection.lo, selection.hi
+    points = cloud.points - offset if np.any(offset) else cloud.points
+    pts = points[keep]
+    im_pts = np.zeros((0, 3))
+    if imagined is not None and selection.imagined_keep is not None:
+        im_pts = (imagined.points - offset)[selection.imagined_keep]
     res = opts.resolution
     grid2 = Grid.covering(lo[:2], hi[:2], res)
     grid3 = Grid(
