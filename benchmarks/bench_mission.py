@@ -1,6 +1,7 @@
 """Mission loop timing: one iteration (map update + re-calibration + replan), warm vs cold.
 
     .venv/bin/python benchmarks/bench_mission.py --runs KEEP_DIR [--out-json F]
+    .venv/bin/python benchmarks/bench_mission.py --cpu-cells red-box-2:0,kfc:0 [--keep DIR] [--out-json F]
 
 ``KEEP_DIR`` holds the run folders of ``tadreamer bench mission --keep KEEP_DIR`` (closed-loop
 cells). Figures, all measured here and printed (nothing is asserted):
@@ -15,6 +16,13 @@ cells). Figures, all measured here and printed (nothing is asserted):
 - a first plan (the whole route from the start) against a replan (the second half of the route,
   from its middle) on the same final map, each timed. Replans are not warm-started (the planner
   has no warm start): this shows what a replan costs, not a warm-start speed-up.
+
+``--cpu-cells SCENARIO:SEED,...`` runs those closed-loop cells here, one after the other, on the
+process's CPU time (the loop's clock is ``time.process_time``; BLAS single-threaded), so that
+the figures move less with what else runs on the machine than wall seconds do: per iteration
+after the first its parts, and the planning maps built per iteration (``builds``). Run it once
+per source tree (``PYTHONPATH=src``) to compare two versions on the same cells; ``--keep DIR``
+keeps each cell's run folder, whose mission files can then be compared file by file.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import math
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -121,12 +130,90 @@ def warm_cold(run: Path) -> dict[str, float]:
     return out
 
 
+def cpu_cells(cells: list[tuple[str, int]], keep: Path | None) -> dict[str, object]:
+    """The ``cells`` run closed-loop here on CPU time (see the module docstring)."""
+    import os
+
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    from threadpoolctl import threadpool_limits
+
+    import tadreamer.planning.mapping as mapping
+    from tadreamer.experiments.mission_bench import simulated_mission
+    from tadreamer.mission import MissionConfig
+
+    builds = [0]
+    build = mapping.build_selected if hasattr(mapping, "build_selected") else mapping.build_map
+    name = build.__name__
+
+    def counted(*a: object, **k: object) -> object:
+        builds[0] += 1
+        return build(*a, **k)
+
+    setattr(mapping, name, counted)
+    for mod in ("tadreamer.mission.loop", "tadreamer.mission.floor", "tadreamer.mission.maps"):
+        module = __import__(mod, fromlist=["x"])
+        if getattr(module, name, None) is build:
+            setattr(module, name, counted)
+    wall = time.perf_counter
+    time.perf_counter = time.process_time  # the loop's clock on this process's CPU time
+    rows: list[dict[str, object]] = []
+    per_cell = []
+    try:
+        for scenario, seed in cells:
+            first = len(rows)
+
+            def record(it: Any, cell: str = f"{scenario}-{seed}") -> None:
+                rows.append({"cell": cell, "index": it.index, **it.seconds, "builds": builds[0]})
+                builds[0] = 0
+
+            builds[0] = 0
+            t0 = time.process_time()
+            run = None if keep is None else keep / f"{scenario}-seed{seed}-closed"
+            with threadpool_limits(1):
+                _, checks, err = simulated_mission(
+                    scenario, seed, MissionConfig.from_dict({"loop": "closed"}), run, on_iteration=record
+                )
+            per_cell.append(
+                {
+                    "cell": f"{scenario}-{seed}",
+                    "success": all(checks.values()),
+                    "goal_error_m": err,
+                    "iterations": len(rows) - first,
+                    "cpu_s": time.process_time() - t0,
+                }
+            )
+    finally:
+        time.perf_counter = wall
+    later = [r for r in rows if r["index"] != 0]
+    keys = ("iteration_s", "map_update_s", "calibrate_s", "plan_s", "builds")
+    return {
+        "cells": per_cell,
+        "iterations": {k: _stats([float(r.get(k, 0.0)) for r in later]) for k in keys},  # type: ignore[arg-type]
+        "rows": rows,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--runs", type=Path, required=True, help="folder of kept closed-loop cells")
+    ap.add_argument("--runs", type=Path, help="folder of kept closed-loop cells")
+    ap.add_argument("--cpu-cells", help="SCENARIO:SEED,... to run closed-loop here on CPU time")
+    ap.add_argument("--keep", type=Path, help="with --cpu-cells: keep each cell's run folder here")
     ap.add_argument("--warm-cold", type=int, default=2, help="how many run folders to time warm vs cold on")
     ap.add_argument("--out-json", type=Path)
     args = ap.parse_args()
+    if args.cpu_cells:
+        try:
+            cells = [(c.rsplit(":", 1)[0], int(c.rsplit(":", 1)[1])) for c in args.cpu_cells.split(",")]
+        except (IndexError, ValueError):
+            ap.error(f"--cpu-cells: expected SCENARIO:SEED,..., got {args.cpu_cells!r}")
+        result = {"machine": platform.processor() or platform.machine(), **cpu_cells(cells, args.keep)}
+        print(json.dumps({k: v for k, v in result.items() if k != "rows"}, indent=2))
+        if args.out_json:
+            args.out_json.write_text(json.dumps(result, indent=2) + "\n")
+        return
+    if args.runs is None:
+        ap.error("give --runs KEEP_DIR or --cpu-cells")
     runs = sorted(
         p
         for p in args.runs.iterdir()

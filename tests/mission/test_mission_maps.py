@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from tadreamer.mission.floor import with_floor
 from tadreamer.mission.loop import PHANTOM_M, unmeasured
 from tadreamer.mission.maps import MapBuilds
 from tadreamer.mission.measured_map import MeasuredMap
@@ -84,3 +85,16 @@ def test_a_prefix_that_selects_what_the_route_did_gets_the_same_map_built_once()
         assert np.array_equal(a, b)
     shorter = builds.build(route.positions[:1], route[0].position)  # a corridor of its own
     assert shorter is not whole and builds.built == 2
+
+
+def test_a_floor_map_is_built_once_per_floor_and_apart_from_the_plain_map():
+    measured = _map()
+    builds = MapBuilds(measured, None, ROBOT)
+    route = _route((1.0, 4.0), (4.0, 3.0))
+    plain = builds.build(route.positions, route[0].position)
+    floor = np.array([[1.3, 4.0, 0.0], [1.35, 4.05, 0.0]])
+    with_floor_args = (*with_floor(measured.cloud(), measured.viewpoints, floor), floor)
+    first = builds.build(route.positions, route[0].position, with_floor_args)
+    again = builds.build(route.positions, route[0].position, with_floor_args)
+    assert first is not plain and again is first and (builds.built, builds.reused) == (2, 1)
+    assert len(first.ground_points) > len(plain.ground_points)  # the floor is in it
