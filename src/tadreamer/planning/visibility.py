@@ -166,7 +166,7 @@ def seen_from_below(
         return out, steep
     inverse, means = _voxel_means(points, resolution)
     normals = np.full((len(means), 3), np.nan)  # upward unit normal per voxel, NaN = none
-    need = np.unique(inverse[cand])
+    need = np.flatnonzero(np.bincount(inverse[cand], minlength=len(means)))  # np.unique, without its sort
     tree = cKDTree(means)
     k = min(_NORMAL_NEIGHBOURS, len(means))
     dist, nbr = tree.query(means[need], k=k, distance_upper_bound=3.0 * resolution)
