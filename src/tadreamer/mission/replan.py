@@ -146,7 +146,7 @@ def near_xy(points: FloatArray, around: FloatArray, reach: float) -> FloatArray:
     KD-tree over these answers the queries of ``around`` within ``reach`` as one over all of
     ``points`` does, and costs what the overlap costs, not the whole map."""
     if len(points) == 0 or len(around) == 0:
-        return points[:0]
+        return np.zeros((0, 3))
     lo = around[:, :2].min(axis=0) - 3.0 * reach
     cells = np.floor((around[:, :2] - lo) / reach).astype(np.int64)
     shape = cells.max(axis=0) + 3
@@ -156,7 +156,7 @@ def near_xy(points: FloatArray, around: FloatArray, reach: float) -> FloatArray:
     at = np.floor((points[:, :2] - lo) / reach).astype(np.int64)
     inside = np.flatnonzero(np.all((at >= 0) & (at < shape), axis=1))
     keep = inside[raster[at[inside, 0], at[inside, 1]]]
-    return points[keep]
+    return np.asarray(points[keep], dtype=np.float64)
 
 
 def decision_time(traj: Trajectory, horizon_m: float, horizon_s: float, settle_s: float) -> float:

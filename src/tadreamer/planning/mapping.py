@@ -156,7 +156,7 @@ class MapSelection:
             and np.array_equal(self.hi, other.hi)
             and np.array_equal(self.keep, other.keep)
             and (im_a is None) == (im_b is None)
-            and (im_a is None or np.array_equal(im_a, im_b))
+            and (im_a is None or im_b is None or np.array_equal(im_a, im_b))
         )
 
 
