@@ -155,7 +155,12 @@ def _on_level(world: PlanningMap, xy: FloatArray, ground_z: float, robot: RobotC
     stays on its own ground, however uneven: red-box-2's stop, 0.1 m below the (imagined) floor
     in front of the box, went to the nearest free cell, the box's top 0.66 m higher (within the
     height tolerance), the landing followed it there and the robot came down into the box. (A
-    band of heights about the best match instead kept it off a nearer floor cell 0.17 m up.)"""
+    band of heights about the best match instead kept it off a nearer floor cell 0.17 m up.)
+    When even the best match lies more than the body's height (``body_height``) off, there is
+    none: on red-box-2 seed 7 the floor in front of the box was in no frame (the robot hovered at
+    1 m, the ToF's lower field edge 2 m ahead), the terrain ramped up from the few returns there
+    onto the box's top, and the only free ground within reach of the stop was that top, 0.74 m
+    above the stop's ground: the robot landed on it, into the box."""
     radius = robot.landing.search_radius
     label = ground_components(world, robot, xy, radius)
     t = world.terrain
@@ -170,7 +175,10 @@ def _on_level(world: PlanningMap, xy: FloatArray, ground_z: float, robot: RobotC
     usable = (lab > 0) & np.isfinite(off)
     if not usable.any():
         return np.zeros(grid.shape, dtype=bool)
-    near = usable & (off <= float(off[usable].min()) + robot.ground.max_step)
+    best = float(off[usable].min())
+    if best > robot.body_height:  # another level (a box top), not the ground the waypoint asks for
+        return np.zeros(grid.shape, dtype=bool)
+    near = usable & (off <= best + robot.ground.max_step)
     return np.isin(label, np.unique(lab[near]))
 
 
