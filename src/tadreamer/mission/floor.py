@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from tadreamer.errors import TadreamerError
 from tadreamer.frames import FloatArray, Frame
+from tadreamer.mission.hidden import STEP_M, band_top, hidden_by_obstacles
 from tadreamer.mission.measured_map import MeasuredMap
 from tadreamer.planning import RobotConfig, build_map, plan
 from tadreamer.planning.mapping import PlanningMap
@@ -190,13 +191,16 @@ def plan_with_seen_floor(
 ) -> PlanResult:
     """The plan through ``waypoints`` on ``world`` (built from ``measured`` with ``imagined``; the
     robot in ``mode``); when it fails, the plan on that map plus the :func:`seen_floor` around the
-    route's ground waypoints (within the landing search radius), whose note goes to ``notes``.
-    Raises the first failure when there is no such floor or the plan fails on it too."""
+    route's ground waypoints (within the landing search radius), whose note goes to ``notes``,
+    less what is hidden behind measured obstacles (:mod:`tadreamer.mission.hidden`: the space
+    above it was seen empty before an obstacle arrived there, as on red-box-1+box seed 2). Raises
+    the first failure when there is no such floor or the plan fails on it too."""
     try:
         return plan(world, waypoints, robot, modes=modes, warm_start=warm)
     except TadreamerError as first:
         ground = [k for k, m in enumerate(waypoints.modes) if m is Mode.GROUND]
         floor, note = seen_floor(world, robot, waypoints.positions[ground], robot.landing.search_radius)
+        floor = floor[~hidden_by_obstacles(floor, measured.points, step=STEP_M, band_top=band_top(robot))]
         if len(floor) == 0:
             raise
         cloud, viewpoints = with_floor(measured.cloud(), measured.viewpoints, floor)
