@@ -14,14 +14,20 @@ from tadreamer.planning.clearance import body_clearance
 from tadreamer.types import Mode, PointCloud, Waypoints
 
 STEP, TOP = 0.1, 0.45
+SENSOR = np.array([0.8, 0.25, 0.25])
 #: The box: x 2.0-2.4, y 0.0-0.5, 0.5 m high (less deep than HIDDEN_DEPTH_M); the robot saw its
-#: face at x = 2.0 only.
+#: face at x = 2.0 only, from SENSOR.
 BOX = (2.0, 2.4, 0.0, 0.5)
 
 
 def _grid(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     a, b = np.meshgrid(x, y, indexing="ij")
     return np.stack([a.ravel(), b.ravel()], axis=1)
+
+
+def _hidden(imagined: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    origins = np.tile(SENSOR, (len(measured), 1))
+    return hidden_by_obstacles(imagined, measured, origins, step=STEP, band_top=TOP)
 
 
 def _scene(step: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
@@ -40,7 +46,7 @@ def _scene(step: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
 
 def test_imagined_floor_just_behind_the_seen_faces_is_hidden_and_nowhere_else():
     measured, imagined = _scene()
-    hidden = hidden_by_obstacles(imagined, measured, step=STEP, band_top=TOP)
+    hidden = _hidden(imagined, measured)
     x0, x1, y0, y1 = BOX
     inside = (
         (imagined[:, 0] > x0 + 0.1)
@@ -54,7 +60,9 @@ def test_imagined_floor_just_behind_the_seen_faces_is_hidden_and_nowhere_else():
     far = imagined[:, 0] > x0 + HIDDEN_DEPTH_M + 0.15
     assert not hidden[far].any()  # deeper behind the face the imagination is kept
     high = imagined[inside] + [0.0, 0.0, 0.6]  # imagined above the body's band (an overhang) stays
-    assert not hidden_by_obstacles(high, measured, step=STEP, band_top=TOP).any()
+    assert not _hidden(high, measured).any()
+    beside = (imagined[:, 0] > x0) & (imagined[:, 0] < x1) & (imagined[:, 1] < y0 - 0.2)
+    assert not hidden[beside].any()  # not behind the face as the sensor saw it
 
 
 def test_a_plan_round_the_seen_corner_keeps_the_body_clear_of_the_unseen_back():
@@ -74,6 +82,6 @@ def test_a_plan_round_the_seen_corner_keeps_the_body_clear_of_the_unseen_back():
         dy = np.maximum(np.maximum(y0 - p[:, 1], p[:, 1] - y1), 0.0)
         return float(np.hypot(dx, dy).min())
 
-    hidden = hidden_by_obstacles(imagined, measured, step=STEP, band_top=TOP)
+    hidden = _hidden(imagined, measured)
     assert clearance(imagined) < robot.radius  # on the raw imagination: through the unseen box
     assert clearance(imagined[~hidden]) >= body_clearance(robot, Mode.GROUND) - 0.02

@@ -200,7 +200,9 @@ def plan_with_seen_floor(
     except TadreamerError as first:
         ground = [k for k, m in enumerate(waypoints.modes) if m is Mode.GROUND]
         floor, note = seen_floor(world, robot, waypoints.positions[ground], robot.landing.search_radius)
-        floor = floor[~hidden_by_obstacles(floor, measured.points, step=STEP_M, band_top=band_top(robot))]
+        origins = measured.viewpoints[measured.viewpoint]
+        hidden = hidden_by_obstacles(floor, measured.points, origins, step=STEP_M, band_top=band_top(robot))
+        floor = floor[~hidden]
         if len(floor) == 0:
             raise
         cloud, viewpoints = with_floor(measured.cloud(), measured.viewpoints, floor)

@@ -11,11 +11,13 @@ unseen back (the map had the half facing the robot); the judge found the 0.2 m b
 0.197 m. The new frames on the way did not show those sides: the 70° field of view looks ahead,
 not beside the robot as it rounds the obstacle.
 
-:func:`hidden_by_obstacles` marks the imagined points at floor and body height in the cells within
-:data:`HIDDEN_DEPTH_M` (x-y) of a measured obstacle return (a return in the body's band above the
-floor measured next to it) where no measured return lies at floor level: there the terrain is
+:func:`hidden_by_obstacles` marks the imagined points at floor and body height in the cells behind
+a measured obstacle return (a return in the body's band above the floor measured next to it), on
+its ray from the sensor that measured it up to :data:`HIDDEN_DEPTH_M` (x-y) beyond it, where no
+measured return lies at floor level: there the terrain is
 unknown to the planner (lethal for a rolling body, which keeps its radius from it) until a frame
-sees that floor. In front of an obstacle the floor is measured, so nothing changes there;
+sees that floor. In front of an obstacle nothing changes (what the rays crossed to reach it is
+not behind it: the ToF's blind ring next to a face the robot looks at stays as it was);
 imagined points above the body's band (an overhang) are kept. What this cannot do: where the
 terrain fit interpolates across the removed band from floor on both sides (measured in front,
 imagined beyond the band), the cells are filled again; the band is then no wider than the
@@ -37,7 +39,8 @@ __all__ = ["CELL_M", "HIDDEN_DEPTH_M", "STEP_M", "band_top", "hidden_by_obstacle
 #: How deep (m, x-y) behind a measured obstacle return imagined floor is not trusted: the depth of
 #: the obstacles that arrive in the dynamic variants (a 0.5 m box, a person 0.5 m across). Chosen
 #: on red-box-1+box seed 2 and square+person seed 1 (0.3 and 0.4 m left the person's back 0.24-0.25 m
-#: from the plan, less than the body's 0.25 m clearance).
+#: from the plan, less than the body's 0.25 m clearance, in a first version that hid every cell
+#: within the depth, in front of a face too: it cost red-box-2 seed 2 and square+person seed 5).
 HIDDEN_DEPTH_M = 0.5
 #: A return this much above the floor next to it is an obstacle to a rolling body (the loop's step).
 STEP_M = 0.1
@@ -53,6 +56,7 @@ def band_top(robot: RobotConfig) -> float:
 def hidden_by_obstacles(
     imagined: FloatArray,
     measured: FloatArray,
+    origins: FloatArray,
     *,
     step: float,
     band_top: float,
@@ -61,13 +65,14 @@ def hidden_by_obstacles(
 ) -> NDArray[np.bool_]:
     """Which ``imagined`` points (N, 3, ``world``) are floor hidden behind a measured obstacle.
 
-    Per ``cell`` of the measured cloud (M, 3, ``world``), the floor is its lowest return within one
-    cell around; a return more than ``step`` above that floor and less than ``band_top`` above it
-    is an obstacle return (what a rolling body hits), one at most ``step`` above it a floor return.
-    An imagined point is hidden when its cell lies within ``depth`` of an obstacle return's cell,
-    holds neither kind of return, and the point lies below ``band_top`` above the floor nearest it
-    (imagined obstacles higher up stay). Points outside the measured cloud's extent are never
-    hidden."""
+    ``origins`` (M, 3) are the sensor origins that measured each of ``measured`` (M, 3, ``world``).
+    Per ``cell`` of the measured cloud, the floor is its lowest return within one cell around; a
+    return more than ``step`` above that floor and less than ``band_top`` above it is an obstacle
+    return (what a rolling body hits), one at most ``step`` above it a floor return. An imagined
+    point is hidden when its cell lies behind an obstacle return as its sensor saw it (on the ray
+    beyond the return, up to ``depth``, x-y), holds neither kind of return, and the point lies
+    below ``band_top`` above the floor nearest it (imagined obstacles higher up stay). Points
+    outside the measured cloud's extent are never hidden."""
     out = np.zeros(len(imagined), dtype=bool)
     if len(imagined) == 0 or len(measured) == 0:
         return out
@@ -85,8 +90,7 @@ def hidden_by_obstacles(
         return out
     on_floor = np.zeros(shape, dtype=bool)
     on_floor[mi[height <= step, 0], mi[height <= step, 1]] = True
-    near = ndimage.distance_transform_edt(~obstacle) * cell <= depth
-    hidden = near & ~obstacle & ~on_floor
+    hidden = _behind(measured[hit], origins[hit], lo, shape, depth, cell) & ~obstacle & ~on_floor
     ii = np.floor((imagined[:, :2] - lo) / cell).astype(np.int64)
     inside = np.all((ii >= 0) & (ii < np.asarray(shape)), axis=1)
     idx = ii[inside]
@@ -95,4 +99,22 @@ def hidden_by_obstacles(
     floor_near = ndimage.minimum_filter(zmin, size=reach, mode="nearest")
     low = imagined[inside, 2] < floor_near[idx[:, 0], idx[:, 1]] + band_top
     out[np.flatnonzero(inside)] = hidden[idx[:, 0], idx[:, 1]] & low
+    return out
+
+
+def _behind(
+    points: FloatArray, origins: FloatArray, lo: FloatArray, shape: tuple[int, ...], depth: float, cell: float
+) -> NDArray[np.bool_]:
+    """Cells (``shape``, origin ``lo``) up to ``depth`` (m, x-y) beyond each of ``points`` along
+    its ray from its sensor origin, in half-cell steps: what the return hid from that sensor."""
+    ray = points[:, :2] - origins[:, :2]
+    length = np.hypot(ray[:, 0], ray[:, 1])
+    ok = length > 1e-6
+    unit = ray[ok] / length[ok, None]
+    start = points[ok, :2]
+    out = np.zeros(shape, dtype=bool)
+    for k in range(1, int(np.ceil(depth / (0.5 * cell))) + 1):
+        at = np.floor((start + unit * (0.5 * cell * k) - lo) / cell).astype(np.int64)
+        inside = np.all((at >= 0) & (at < np.asarray(shape)), axis=1)
+        out[at[inside, 0], at[inside, 1]] = True
     return out

@@ -417,7 +417,7 @@ def run_mission(
                     unmeasured(imagined_pts[~near_robot], measured.points, IMAGINED_GAP_M),
                 ]
             )
-            imagined_pts = _not_hidden(imagined_pts, measured.points, robot)
+            imagined_pts = _not_hidden(imagined_pts, measured, robot)
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         args = (recent, remaining, imagined_world, robot, cfg, mode_cmd, command, notes)
@@ -664,10 +664,11 @@ def unmeasured(points: FloatArray, measured: FloatArray, gap: float) -> FloatArr
     return np.asarray(points[~phantom], dtype=np.float64)
 
 
-def _not_hidden(imagined: FloatArray, measured: FloatArray, robot: RobotConfig) -> FloatArray:
+def _not_hidden(imagined: FloatArray, measured: MeasuredMap, robot: RobotConfig) -> FloatArray:
     """The imagined points less the floor hidden behind measured obstacles
     (:mod:`tadreamer.mission.hidden`): the planner keeps the body's clearance from it."""
-    hidden = hidden_by_obstacles(imagined, measured, step=STEP_M, band_top=band_top(robot))
+    origins = measured.viewpoints[measured.viewpoint]
+    hidden = hidden_by_obstacles(imagined, measured.points, origins, step=STEP_M, band_top=band_top(robot))
     return imagined[~hidden]
 
 
