@@ -36,7 +36,9 @@ def test_without_a_viewpoint_the_ceiling_is_no_landing_place(name):
     # ceiling and lands on it. Now the last waypoint (on the floor) contradicts that "ground".
     scenario = get_scenario(name)
     cloud, _ = start_frame_cloud(scenario)
-    with pytest.raises(PlanningInfeasibleError, match=r"m below the map's ground there .* ceiling"):
+    # (the only free terrain near the last waypoint is the ceiling: another level, far above it)
+    ceiling = r"(m below the map's ground there|on another level, [0-9.]+ m above) .* ceiling"
+    with pytest.raises(PlanningInfeasibleError, match=ceiling):
         plan(cloud, scenario.route, scenario_robot(scenario))
 
 

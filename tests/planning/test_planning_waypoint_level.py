@@ -66,5 +66,6 @@ def test_a_ground_waypoint_is_not_moved_onto_a_higher_level_when_no_floor_is_in_
     world = build_map(cloud, robot, include=wps.positions)
     local = wps.with_positions(world.to_local(wps.positions))
     assert robot.body_height < 0.45
-    with pytest.raises(PlanningInfeasibleError, match="no free terrain"):
+    another_level = r"free terrain within 1.5 m lies on another level, 0.[45]\d m above"
+    with pytest.raises(PlanningInfeasibleError, match=another_level):
         prepare_waypoints(world, local, robot)

@@ -210,6 +210,7 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
                         world, xy, fits & _on_level(world, xy, p[2] - robot.ride_height, robot), radius
                     )
                 if moved is None:
+                    _raise_if_only_another_level(world, i, p, fits, robot, (seg, first, last))
                     raise PlanningInfeasibleError(
                         seg,
                         Mode.GROUND,
@@ -244,6 +245,36 @@ def prepare_waypoints(world: PlanningMap, waypoints: Waypoints, robot: RobotConf
                 )
         out.append(PreparedWaypoint(i, p, q, w.yaw, w.mode, placed=placed))
     return out
+
+
+def _raise_if_only_another_level(
+    world: PlanningMap,
+    i: int,
+    p: FloatArray,
+    fits: np.ndarray,
+    robot: RobotConfig,
+    where: tuple[int, int, int],
+) -> None:
+    """Where free terrain lies within reach but only on another level (:func:`_on_level` kept
+    none: a box's top, a ceiling's underside), say so: that tells more than "no free terrain"."""
+    radius = robot.landing.search_radius
+    other = _nearest_cell(world, p[:2], fits, radius)
+    if other is None:
+        return
+    h, _ = world.terrain.height_at(other[None])
+    dz = float(h[0] + robot.ride_height - p[2])
+    seg, first, last = where
+    why = explain_ground_cell(world, p[:2], robot.radius + 0.5 * robot.planner.safety_margin, robot)
+    raise PlanningInfeasibleError(
+        seg,
+        Mode.GROUND,
+        first,
+        last,
+        f"waypoint {i} at {world.show(p)} {why}; "
+        f"the free terrain within {radius:g} m lies on another level, {abs(dz):.2f} m "
+        f"{'above' if dz > 0 else 'below'} the waypoint (more than the body's height, "
+        f"{robot.body_height:g} m): an object's top, or a ceiling or canopy seen from below",
+    )
 
 
 def _object_stop(
