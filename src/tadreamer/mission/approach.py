@@ -18,7 +18,7 @@ old route and its calibration back.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -35,6 +35,7 @@ __all__ = [
     "REFINE_ITERATIONS",
     "REFINE_REASON",
     "Fallback",
+    "Refinement",
     "refine_due",
     "refine_support",
 ]
@@ -113,3 +114,77 @@ class Fallback:
             f"the goal refinement's calibration is voided ({voiding}); "
             "the goal and route from before it are kept"
         )
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """Where a mission's goal refinement stands; the loop holds one and asks it, and each step
+    returns the next state (the loop keeps no flags of its own). ``refine_m``: ``[mission]
+    refine_goal_m``; ``replaced``: the route a round just replaced, until the new route is
+    calibrated (:meth:`calibrated`); ``refined``: the route is a refinement's, calibrated;
+    ``arrived``: the robot reached its calibrated goal with the refinement still due."""
+
+    refine_m: float
+    replaced: Fallback | None = None
+    refined: bool = False
+    arrived: bool = False
+
+    @property
+    def holds_goal(self) -> bool:
+        """Whether the route's goal is a refinement's (calibrated or about to be): a voided
+        calibration does not re-imagine it away, and it calibrates on :func:`refine_support`."""
+        return self.replaced is not None or self.refined
+
+    def support(self, measured: MeasuredMap) -> FloatArray:
+        """The measured points (``world``) this iteration's calibration fits."""
+        return refine_support(measured) if self.holds_goal else measured.points
+
+    def calibrated(self, voided: bool) -> tuple[Refinement, Fallback | None]:
+        """After the iteration's calibration (``voided``: it must not be used): the next state,
+        and the route to put back when it was a refined route's first calibration and voided."""
+        back = self.replaced if voided else None
+        refined = self.refined or (self.replaced is not None and not voided)
+        return replace(self, replaced=None, refined=refined), back
+
+    def due(
+        self,
+        *,
+        position: FloatArray,
+        goal: FloatArray,
+        imagined_from: FloatArray,
+        spend: ReimaginationSpend,
+        iterations_left: int,
+        same_mode: bool = True,
+        arrived: bool | None = None,
+    ) -> bool:
+        """:func:`refine_due` with this mission's ``refine_m`` and, unless given, its ``arrived``."""
+        return refine_due(
+            refine_m=self.refine_m,
+            position=position,
+            goal=goal,
+            imagined_from=imagined_from,
+            spend=spend,
+            arrived=self.arrived if arrived is None else arrived,
+            iterations_left=iterations_left,
+            same_mode=same_mode,
+        )
+
+    def made(self, fallback: Fallback) -> Refinement:
+        """A round is made now; ``fallback`` is the route it replaces."""
+        return replace(self, replaced=fallback, arrived=False)
+
+    def passed(self) -> Refinement:
+        """No round this iteration: an arrival that did not lead to one is forgotten."""
+        return replace(self, arrived=False)
+
+    def arrive(self) -> Refinement:
+        """At the calibrated goal with the refinement due: refine before the goal counts."""
+        return replace(self, arrived=True)
+
+    def rerouted(self) -> Refinement:
+        """A round (of any reason) gave a new route: it is no refinement's until calibrated."""
+        return replace(self, refined=False)
+
+    def failed(self) -> tuple[Refinement, bool]:
+        """A round gave no route: the next state, and whether that round was the refinement."""
+        return replace(self, replaced=None), self.replaced is not None

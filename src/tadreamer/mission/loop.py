@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 from tadreamer.calibration import Calibration, CalibrationOptions
 from tadreamer.errors import TadreamerError, ValidationError
 from tadreamer.frames import FloatArray, Frame, invert_transform, transform_points
-from tadreamer.mission.approach import REFINE_REASON, Fallback, refine_due, refine_support
+from tadreamer.mission.approach import REFINE_REASON, Fallback, Refinement
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.floor import plan_with_seen_floor
 from tadreamer.mission.look import look_target, look_toward
@@ -342,9 +342,7 @@ def run_mission(
     whole_route = False  # whether the command being executed plans the whole rest of the route
     spend = ReimaginationSpend(cfg.max_reimaginations, initial_videos=imagination.videos)
     looked: set[int] = set()  # the route progress at which the robot turned to look (once each)
-    refining: Fallback | None = None  # the route a goal refinement replaced, until it is calibrated
-    refined = False  # the route is a goal refinement's, calibrated (mission.approach)
-    arrived = False  # at the goal with the goal refinement still due (mission.approach)
+    refinement = Refinement(cfg.refine_goal_m)  # where the goal refinement stands (mission.approach)
     while True:
         t_iter = time.perf_counter()
         t_begin = float(state.t)
@@ -364,7 +362,7 @@ def run_mission(
             ahead = np.vstack(
                 [transform_points(T_start_world, np.asarray(p_cmd)[None, :]), route_now[progress:]]
             )
-        support = refine_support(measured) if refining is not None or refined else measured.points
+        support = refinement.support(measured)
         recal = recalibrate(
             fused.points,
             transform_points(T_start_world, support),
@@ -378,14 +376,14 @@ def run_mission(
         t_cal = time.perf_counter()
         notes: list[str] = []
         voiding = "; ".join(str(w) for w in recal.calibration.warnings if w.must_not_use)
-        kept_goal = refining is not None and recal.calibration.must_not_use
-        if kept_goal and refining is not None:  # the refined route is not flown on a voided calibration
-            notes.append(refining.note(voiding))
-            imagination, T_world_start, fused = refining.imagination, refining.T_world_start, refining.fused
-            route_start, image_hfov, progress = refining.route_start, refining.image_hfov, refining.progress
+        holds_goal = refinement.holds_goal
+        refinement, back = refinement.calibrated(recal.calibration.must_not_use)
+        if back is not None:  # the refined route is not flown on a voided calibration
+            notes.append(back.note(voiding))
+            imagination, T_world_start, fused = back.imagination, back.T_world_start, back.fused
+            route_start, image_hfov, progress = back.route_start, back.image_hfov, back.progress
             T_start_world = invert_transform(T_world_start)
-            previous = refining.calibration
-        refined, refining = refined or (refining is not None and not kept_goal), None
+            previous = back.calibration
         if recal.calibration.must_not_use and previous is not None:
             notes.append(f"re-calibration voided ({voiding}); the last calibration is kept")
         else:
@@ -452,19 +450,19 @@ def run_mission(
         stuck = advance.stuck(cfg.stall_iterations) if cfg.loop == "closed" and no_plan is None else None
         # 1b. re-imagine instead of executing when this imagination no longer serves
         voided = (voiding or "must not use") if recal.calibration.must_not_use else None
-        if voided is not None and (kept_goal or refined):  # a refined goal is not re-imagined away
+        if voided is not None and holds_goal:  # a refined goal is not re-imagined away
             voided = None
         why = why_reimagine(no_plan, voided, stuck) if cfg.loop == "closed" else None
-        if (why is None or arrived) and cfg.loop == "closed" and refine_due(
-            refine_m=cfg.refine_goal_m, position=p_cmd, goal=goal, imagined_from=T_world_start[:3, 3],
-            spend=spend, arrived=arrived, iterations_left=cfg.max_iterations - len(iterations),
-            same_mode=mode_cmd is goal_mode,
+        if (why is None or refinement.arrived) and cfg.loop == "closed" and refinement.due(
+            position=p_cmd, goal=goal, imagined_from=T_world_start[:3, 3], spend=spend,
+            iterations_left=cfg.max_iterations - len(iterations), same_mode=mode_cmd is goal_mode,
         ):  # fmt: skip
             why = REFINE_REASON
-            refining = Fallback(
-                imagination, T_world_start, fused, route_start, image_hfov, previous, progress
+            refinement = refinement.made(
+                Fallback(imagination, T_world_start, fused, route_start, image_hfov, previous, progress)
             )
-        arrived = False
+        else:
+            refinement = refinement.passed()
         reimagined = None
         if why is not None and spend.left == 0:
             if no_plan is not None:
@@ -488,12 +486,12 @@ def run_mission(
                 route_start, image_hfov = new.route_start, new.image_hfov
                 T_start_world = invert_transform(T_world_start)
                 previous, progress, last_end, whole_route, no_plan = None, 0, None, False, None
-                refined = False
+                refinement = refinement.rerouted()
             else:
                 notes.append(f"re-imagination failed: {reimagined.record.error}")
-                if refining is not None:
+                refinement, was_refinement = refinement.failed()
+                if was_refinement:
                     notes.append("the goal refinement failed; the goal and route from before it are kept")
-                refining = None
         # 2. execute to the next decision point, observing on the way
         until, stopped_by = 0.0, "no plan"
         executing: Trajectory | None = None
@@ -567,12 +565,11 @@ def run_mission(
             halted=halted,
             no_progress=None if stuck is None or reimagined is not None else f"{stuck}; {spend.exhausted()}",
         )
-        if decision.action == "reached" and cfg.loop == "closed" and refine_due(
-            refine_m=cfg.refine_goal_m, position=state.position, goal=goal,
-            imagined_from=T_world_start[:3, 3], spend=spend, arrived=True,
-            iterations_left=cfg.max_iterations - len(iterations),
+        if decision.action == "reached" and cfg.loop == "closed" and refinement.due(
+            position=state.position, goal=goal, imagined_from=T_world_start[:3, 3], spend=spend,
+            iterations_left=cfg.max_iterations - len(iterations), arrived=True,
         ):  # fmt: skip
-            arrived = True  # at the calibrated goal: refine it from here before it counts
+            refinement = refinement.arrive()  # at the calibrated goal: refine it from here before it counts
             decision = Decision("continue", f"{decision.reason}; refine the goal from here")
         if decision.action != "continue" or cfg.loop == "open":
             if decision.action == "continue":
