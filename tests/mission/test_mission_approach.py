@@ -13,7 +13,8 @@ from tadreamer.calibration_record import CalibrationWarning, WarningCode
 from tadreamer.errors import ConfigError, TadreamerError
 from tadreamer.experiments.mission_bench import robot_for, simulated_mission
 from tadreamer.mission import MissionConfig, run_mission
-from tadreamer.mission.approach import REFINE_REASON, refine_due
+from tadreamer.mission.approach import REFINE_FRAMES, REFINE_REASON, Fallback, Refinement, refine_due
+from tadreamer.mission.measured_map import MeasuredMap
 from tadreamer.mission.reimagine import Reimagination, ReimaginationSpend
 from tadreamer.sim.scenarios import get_scenario
 from tadreamer.sim.world import SimImaginer, SimWorld
@@ -60,6 +61,42 @@ def test_not_due_when_off_made_already_out_of_budget_or_imagined_from_close_by()
     assert not _due([9.9, 0.0, 1.0], arrived=True, left=1)  # a reached goal is not traded for a limit
     assert not _due([8.0, 0.0, 1.0], same=False)  # flying to a ground stop: not before the landing
     assert not _due([11.0, 1.0, 1.0]) and _due([10.4, 1.0, 1.0])  # 1 m past the goal; 0.4 m past it
+
+
+def test_refinement_state_through_a_round_its_calibration_and_a_new_route():
+    fallback = Fallback(None, np.eye(4), None, None, 1.0, None, 3)  # type: ignore[arg-type]
+    start = Refinement(3.0)
+    assert not start.holds_goal and not start.arrived
+    pts = np.array([[0.0, 0.0, 0.0]])
+    measured, _ = MeasuredMap.empty(0.05, 10_000).add(pts, np.zeros(3))
+    for k in range(1, 6):  # five frames, one point each
+        measured, _ = measured.add(np.array([[float(k), 0.0, 0.0]]), np.zeros(3))
+    assert len(start.support(measured)) == 6  # no refinement: the whole map
+    made = start.arrive().made(fallback)
+    assert made.replaced is fallback and made.holds_goal and not made.arrived
+    assert len(made.support(measured)) == REFINE_FRAMES == 3  # the refined route: the last frames
+    kept, back = made.calibrated(voided=False)
+    assert back is None and kept.refined and kept.holds_goal and kept.replaced is None
+    assert kept.calibrated(voided=True) == (kept, None)  # a later voided warm step puts nothing back
+    undone, back = made.calibrated(voided=True)
+    assert back is fallback and not undone.holds_goal  # the old route goes back
+    assert not kept.rerouted().holds_goal  # another round's new route is no refinement's
+    failed, was = made.failed()
+    assert was and failed.replaced is None and not failed.holds_goal
+    assert start.failed() == (start, False)
+    assert start.arrive().arrived and not start.arrive().passed().arrived
+    assert start.arrive().due(  # the arrival it holds counts, the given one wins
+        position=np.array([6.0, 0.0, 1.0]), goal=GOAL, imagined_from=START, spend=ReimaginationSpend(2),
+        iterations_left=30,
+    )
+    assert not start.due(
+        position=np.array([6.0, 0.0, 1.0]), goal=GOAL, imagined_from=START, spend=ReimaginationSpend(2),
+        iterations_left=30,
+    )
+    assert not Refinement(0.0).due(
+        position=np.array([9.0, 0.0, 1.0]), goal=GOAL, imagined_from=START, spend=ReimaginationSpend(2),
+        iterations_left=30, arrived=True,
+    )
 
 
 def test_the_config_key_defaults_validates_and_turns_off_with_zero():

@@ -11,15 +11,6 @@ route, or a decision point that skipped the band), the loop re-imagines from whe
 (:func:`tadreamer.mission.reimagine.reimagine_here`, counted in the re-imagination spend with
 :data:`REFINE_REASON`) and the new route's end replaces the goal and the rest of the route.
 
-It is not made where it cannot gain (:data:`SHORT_FACTOR`, :data:`FIT_OVERLAP`): a route imagined
-from at most ``2 · refine_goal_m`` from its goal (x-y) is refined from no nearer than half that
-distance, on one frame's support, while its own calibration already had the goal in its measured
-view; on red-box-1 seeds 0-9 (4.3-4.9 m routes) the refinement left the mean goal error where it
-was (0.22 m before it, 0.18 m after) and cost one video per mission. The exception is a route
-whose calibration fits the map poorly (overlap below :data:`FIT_OVERLAP`): its calibrated goal may
-be far off, so its distance says little (kfc seed 4: overlap 0.30, the goal calibrated 5.4 m away,
-3.9 m short of the true one; the refinement brought it to 0.8 m).
-
 The refinement must never cost the mission its goal: when its imagination fails the loop goes on
 with the route it had; when the new route's cold calibration is voided, :class:`Fallback` puts the
 old route and its calibration back.
@@ -39,12 +30,10 @@ from tadreamer.mission.world import Imagination
 from tadreamer.types import PointCloud, Waypoints
 
 __all__ = [
-    "FIT_OVERLAP",
     "PAST_M",
     "REFINE_FRAMES",
     "REFINE_ITERATIONS",
     "REFINE_REASON",
-    "SHORT_FACTOR",
     "Fallback",
     "Refinement",
     "refine_due",
@@ -65,11 +54,6 @@ REFINE_FRAMES = 3
 #: refine: imagined from there, an object goal is approached from its far side (red-box-2 seed 2
 #: landed 1.5 m past the box, refined there and put the stop behind the box: 0.31 m → 1.78 m).
 PAST_M = 0.5
-#: A route imagined from at most this many times ``refine_m`` from its goal (x-y) is short: a
-#: refinement cannot gain there, unless the route's calibration overlaps the map less than
-#: FIT_OVERLAP (a poor fit: its goal's distance says little). See the module docstring.
-SHORT_FACTOR = 2.0
-FIT_OVERLAP = 0.5
 #: A refinement takes this many iterations: the round, then the plan to the new goal.
 REFINE_ITERATIONS = 2
 
@@ -84,15 +68,12 @@ def refine_due(
     arrived: bool = False,
     iterations_left: int = REFINE_ITERATIONS,
     same_mode: bool = True,
-    overlap: float = 1.0,
 ) -> bool:
     """Whether to refine the goal now: refinement on (``refine_m`` > 0), not made yet in this
     mission, budget left, the robot (``position``, ``world``) within ``refine_m`` (x-y) of
     ``goal`` or ``arrived`` at it, and the current route imagined from farther than ``refine_m``
     from the goal (``imagined_from``: its first camera; a route imagined from close by is
-    what a refinement would give) and, unless its calibration's ``overlap`` is below
-    :data:`FIT_OVERLAP`, from farther than :data:`SHORT_FACTOR` · ``refine_m`` (a short route:
-    nothing to gain), and :data:`REFINE_ITERATIONS` left under ``max_iterations``
+    what a refinement would give), and :data:`REFINE_ITERATIONS` left under ``max_iterations``
     (``iterations_left``; a goal reached must not become a stop on the iteration limit), the
     robot not more than :data:`PAST_M` beyond the goal, and in the goal's mode (``same_mode``):
     a refinement from the hover before a landing
@@ -106,8 +87,6 @@ def refine_due(
     p = np.asarray(position, dtype=np.float64)[:2]
     along = g - np.asarray(imagined_from, dtype=np.float64)[:2]
     far = float(np.hypot(*along)) > refine_m
-    if overlap >= FIT_OVERLAP and float(np.hypot(*along)) <= SHORT_FACTOR * refine_m:
-        return False  # a short route, well calibrated: the refinement cannot gain
     near = float(np.hypot(*(p - g))) <= refine_m
     past = far and float(np.dot(p - g, along)) / float(np.hypot(*along)) > PAST_M
     return far and (near or arrived) and not past
@@ -180,7 +159,6 @@ class Refinement:
         spend: ReimaginationSpend,
         iterations_left: int,
         same_mode: bool = True,
-        overlap: float = 1.0,
         arrived: bool | None = None,
     ) -> bool:
         """:func:`refine_due` with this mission's ``refine_m`` and, unless given, its ``arrived``."""
@@ -193,7 +171,6 @@ class Refinement:
             arrived=self.arrived if arrived is None else arrived,
             iterations_left=iterations_left,
             same_mode=same_mode,
-            overlap=overlap,
         )
 
     def made(self, fallback: Fallback) -> Refinement:

@@ -456,7 +456,6 @@ def run_mission(
         if (why is None or refinement.arrived) and cfg.loop == "closed" and refinement.due(
             position=p_cmd, goal=goal, imagined_from=T_world_start[:3, 3], spend=spend,
             iterations_left=cfg.max_iterations - len(iterations), same_mode=mode_cmd is goal_mode,
-            overlap=float(cal.overlap),
         ):  # fmt: skip
             why = REFINE_REASON
             refinement = refinement.made(
@@ -568,7 +567,7 @@ def run_mission(
         )
         if decision.action == "reached" and cfg.loop == "closed" and refinement.due(
             position=state.position, goal=goal, imagined_from=T_world_start[:3, 3], spend=spend,
-            iterations_left=cfg.max_iterations - len(iterations), arrived=True, overlap=float(cal.overlap),
+            iterations_left=cfg.max_iterations - len(iterations), arrived=True,
         ):  # fmt: skip
             refinement = refinement.arrive()  # at the calibrated goal: refine it from here before it counts
             decision = Decision("continue", f"{decision.reason}; refine the goal from here")
