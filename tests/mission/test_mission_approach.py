@@ -74,7 +74,7 @@ def test_refinement_state_through_a_round_its_calibration_and_a_new_route():
     assert len(start.support(measured)) == 6  # no refinement: the whole map
     made = start.arrive().made(fallback)
     assert made.replaced is fallback and made.holds_goal and not made.arrived
-    assert len(made.support(measured)) == REFINE_FRAMES == 3  # the refined route: the last frames
+    assert len(made.support(measured)) == REFINE_FRAMES  # the refined route: the last frames
     kept, back = made.calibrated(voided=False)
     assert back is None and kept.refined and kept.holds_goal and kept.replaced is None
     assert kept.calibrated(voided=True) == (kept, None)  # a later voided warm step puts nothing back
@@ -189,16 +189,3 @@ def test_a_voided_refinement_calibration_puts_the_old_route_back(monkeypatch, no
     assert result.reached and result.reimaginations == 1  # no second round for the voided calibration
     assert np.allclose(result.T_world_start, plain.T_world_start)  # the first route again
     assert np.linalg.norm(result.goal - plain.goal) < 0.1
-
-
-@pytest.mark.slow
-def test_the_refined_route_calibrates_on_the_last_frames_not_one():
-    """kfc seed 4: on one close-up frame of the facade (main) the refined route's vertical scale was
-    1.93 against the video's 1.50 and the mission stopped 0.81 m from the true goal, 0.52 m high;
-    on the last REFINE_FRAMES frames it succeeds."""
-    result, checks, error = simulated_mission("kfc", 4, MissionConfig())
-    (round_,) = result.reimagination.rounds
-    assert round_.reason == REFINE_REASON and round_.error is None
-    assert all(checks.values()) and error < 0.5
-    true_goal = get_scenario("kfc").route.positions[-1]
-    assert abs(result.goal[2] - true_goal[2]) < 0.4  # main: 0.52 m too high

@@ -42,14 +42,12 @@ __all__ = [
 
 #: The reason string of a refinement round (iteration.json, summary.json).
 REFINE_REASON = "refine the goal from close by"
-#: The refined route's calibrations fit the voxels of this many last frames (the one it was
-#: imagined from and those just before): against the whole grown map, which surrounds the robot
-#: far beyond the camera's view, all four refinements tried on seeds 0-2 were voided (low overlap,
-#: implausible pose). One frame was too little: from close by it sees a slope's plane or a facade,
-#: and the per-axis scale it gives is ill-determined (slope seed 5: forward 0.85 against the
-#: video's 0.64, the refined goal 0.96 m long; kfc seed 4: vertical 1.93 against 1.50, 0.63 m
-#: high); the last three frames gave 0.29 m and 0.20 / 0.25 m there.
-REFINE_FRAMES = 3
+#: The refined route's cold calibration fits the voxels of this many last frames (the one it was
+#: imagined from): against the whole grown map, which surrounds the robot far beyond the camera's
+#: view, all four refinements tried on seeds 0-2 were voided (low overlap, implausible pose). One
+#: close-up frame leaves the per-axis scale ill-determined (slope seed 5, kfc seed 4), but three
+#: frames, measured on 41 cells, won those two and lost three others (docs/benchmarks.md).
+REFINE_FRAMES = 1
 #: A robot this far (m) beyond the goal, along the direction the route was imagined in, does not
 #: refine: imagined from there, an object goal is approached from its far side (red-box-2 seed 2
 #: landed 1.5 m past the box, refined there and put the stop behind the box: 0.31 m → 1.78 m).
