@@ -373,7 +373,7 @@ def run_mission(
             focus=ahead,
             focus_radius=cfg.focus_m,
         )
-        if refinement.replaced is not None:  # the refined route's cold fit: three scales or one
+        if refinement.holds_goal:  # a cold fit of the refined route: three scales or one
             args = (recal, fused.points, transform_points(T_start_world, support), image_hfov)
             recal = refined_fit(*args, camera_hfov=imagination.camera_hfov, options=calibration)
         t_cal = time.perf_counter()
