@@ -4,27 +4,17 @@ fails or whose calibration is voided keeps the goal and route from before it."""
 from __future__ import annotations
 
 import dataclasses
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-import tadreamer.mission.approach as approach_module
 import tadreamer.mission.loop as loop_module
 from tadreamer.calibration_record import CalibrationWarning, WarningCode
 from tadreamer.errors import ConfigError, TadreamerError
 from tadreamer.experiments.mission_bench import robot_for, simulated_mission
 from tadreamer.mission import MissionConfig, run_mission
-from tadreamer.mission.approach import (
-    REFINE_FRAMES,
-    REFINE_REASON,
-    Fallback,
-    Refinement,
-    refine_due,
-    refined_fit,
-)
+from tadreamer.mission.approach import REFINE_FRAMES, REFINE_REASON, Fallback, Refinement, refine_due
 from tadreamer.mission.measured_map import MeasuredMap
-from tadreamer.mission.recalibrate import Recalibration
 from tadreamer.mission.reimagine import Reimagination, ReimaginationSpend
 from tadreamer.sim.scenarios import get_scenario
 from tadreamer.sim.world import SimImaginer, SimWorld
@@ -107,29 +97,6 @@ def test_refinement_state_through_a_round_its_calibration_and_a_new_route():
         position=np.array([9.0, 0.0, 1.0]), goal=GOAL, imagined_from=START, spend=ReimaginationSpend(2),
         iterations_left=30, arrived=True,
     )
-
-
-def test_the_refined_fit_takes_one_scale_only_where_it_overlaps_the_frame_more(monkeypatch):
-    made: list[tuple[str, int]] = []
-    one = {"overlap": 0.82, "must_not_use": False}
-
-    def isotropic(imagined, seen, hfov, *, method, camera_hfov=None, options=None):
-        made.append((method, len(seen)))
-        return SimpleNamespace(**one)
-
-    monkeypatch.setattr(approach_module, "calibrate", isotropic)
-    three = Recalibration(SimpleNamespace(overlap=0.60, must_not_use=False), "cold", 1.0, 3)  # type: ignore[arg-type]
-    pts = np.array([[2.0, 0.0, 0.0], [2.0, 0.5, 0.2], [-2.0, 0.0, 0.0]])  # the last behind the camera
-    got = refined_fit(three, pts, pts, 1.4)
-    assert got.calibration.overlap == 0.82 and got.how == "cold (one scale: it overlaps the frame more)"
-    assert made == [("isotropic", 2)]  # fitted on the points in the camera's view, as the cold one
-    one["overlap"] = 0.60
-    assert refined_fit(three, pts, pts, 1.4) is three  # no better: the three scales stay
-    one.update(overlap=0.95, must_not_use=True)
-    assert refined_fit(three, pts, pts, 1.4) is three  # a voided one-scale fit is never taken
-    made.clear()
-    warm = dataclasses.replace(three, how="warm")
-    assert refined_fit(warm, pts, pts, 1.4) is warm and made == []  # only the cold fit is chosen
 
 
 def test_the_config_key_defaults_validates_and_turns_off_with_zero():
@@ -222,15 +189,3 @@ def test_a_voided_refinement_calibration_puts_the_old_route_back(monkeypatch, no
     assert result.reached and result.reimaginations == 1  # no second round for the voided calibration
     assert np.allclose(result.T_world_start, plain.T_world_start)  # the first route again
     assert np.linalg.norm(result.goal - plain.goal) < 0.1
-
-
-@pytest.mark.slow
-def test_square_person_2_refines_on_one_scale_and_succeeds():
-    """square+person seed 2 (main: the refined goal 0.67 m off, a miss): the refined route's
-    three-scale cold fit collapsed to half the video's scale; one scale overlaps its frame more."""
-    result, checks, error = simulated_mission("square+person", 2, MissionConfig())
-    assert REFINE_REASON in [r.reason for r in result.reimagination.rounds]
-    rounds = [i for i, it in enumerate(result.iterations) if it.reimagination is not None]
-    made = next(i for i in rounds if result.iterations[i].reimagination.reason == REFINE_REASON)
-    assert result.iterations[made + 1].recalibration.how == "cold (one scale: it overlaps the frame more)"
-    assert all(checks.values()) and error < 0.3

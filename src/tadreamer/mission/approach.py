@@ -18,17 +18,14 @@ old route and its calibration back.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from tadreamer.calibration import Calibration, CalibrationOptions, calibrate
+from tadreamer.calibration import Calibration
 from tadreamer.frames import FloatArray
 from tadreamer.mission.measured_map import MeasuredMap
-from tadreamer.mission.recalibrate import Recalibration
 from tadreamer.mission.reimagine import ReimaginationSpend
-from tadreamer.mission.view import in_view
 from tadreamer.mission.world import Imagination
 from tadreamer.types import PointCloud, Waypoints
 
@@ -41,7 +38,6 @@ __all__ = [
     "Refinement",
     "refine_due",
     "refine_support",
-    "refined_fit",
 ]
 
 #: The reason string of a refinement round (iteration.json, summary.json).
@@ -98,34 +94,6 @@ def refine_support(measured: MeasuredMap) -> FloatArray:
     """The measured points (``world``) the refined route's cold calibration fits: those of the
     frame it was imagined from (:data:`REFINE_FRAMES`), what the first calibration had too."""
     return measured.recent(REFINE_FRAMES).points
-
-
-def refined_fit(
-    recal: Recalibration,
-    imagined: FloatArray,
-    measured: FloatArray,
-    image_hfov: float,
-    *,
-    camera_hfov: float | None = None,
-    options: CalibrationOptions | None = None,
-) -> Recalibration:
-    """The refined route's cold calibration ``recal`` (of ``imagined`` against ``measured``, both
-    (N, 3) ``start``), or one common scale fitted on the same points where that overlaps the
-    frame more and is not voided. From close by the one frame (:data:`REFINE_FRAMES`) sees little
-    of the scene, often one plane (a facade, a board), and three free scales can fit it in a wrong
-    basin: square+person seed 2's anisotropic fit found 0.36 / 0.43 / 0.55 against the video's
-    0.74 / 0.74 / 0.68 at 60 % overlap (the refined goal 0.79 m short), one scale 0.76 at 82 %
-    (0.04 m). Where three scales fit better they are kept (grassland seed 0: 73 % against 63 %,
-    the isotropic goal 0.37 m off). A warm start (not cold) is returned as it is."""
-    if not recal.how.startswith("cold"):
-        return recal
-    started = time.perf_counter()
-    seen = in_view(measured, camera_hfov or image_hfov)
-    one = calibrate(imagined, seen, image_hfov, method="isotropic", camera_hfov=camera_hfov, options=options)
-    if one.must_not_use or not one.overlap > recal.calibration.overlap:
-        return recal
-    seconds = recal.seconds + time.perf_counter() - started
-    return Recalibration(one, "cold (one scale: it overlaps the frame more)", seconds, recal.measured_points)
 
 
 @dataclass(frozen=True, eq=False)

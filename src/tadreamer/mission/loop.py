@@ -47,7 +47,7 @@ from scipy.spatial import cKDTree
 from tadreamer.calibration import Calibration, CalibrationOptions
 from tadreamer.errors import TadreamerError, ValidationError
 from tadreamer.frames import FloatArray, Frame, invert_transform, transform_points
-from tadreamer.mission.approach import REFINE_REASON, Fallback, Refinement, refined_fit
+from tadreamer.mission.approach import REFINE_REASON, Fallback, Refinement
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.floor import plan_with_seen_floor
 from tadreamer.mission.look import look_target, look_toward
@@ -373,9 +373,6 @@ def run_mission(
             focus=ahead,
             focus_radius=cfg.focus_m,
         )
-        if refinement.holds_goal:  # a cold fit of the refined route: three scales or one
-            args = (recal, fused.points, transform_points(T_start_world, support), image_hfov)
-            recal = refined_fit(*args, camera_hfov=imagination.camera_hfov, options=calibration)
         t_cal = time.perf_counter()
         notes: list[str] = []
         voiding = "; ".join(str(w) for w in recal.calibration.warnings if w.must_not_use)
