@@ -326,6 +326,7 @@ def run_mission(
     measured, update = MeasuredMap.empty(cfg.voxel_m, cfg.max_map_points).add(
         first.cloud_in_world(), first.origin
     )
+    imagined_from = measured.points  # the frame the route was imagined from: its cold calibrations fit it
     iterations: list[Iteration] = []
     executed: list[Execution] = []
     previous: Calibration | None = None
@@ -343,6 +344,7 @@ def run_mission(
     spend = ReimaginationSpend(cfg.max_reimaginations, initial_videos=imagination.videos)
     looked: set[int] = set()  # the route progress at which the robot turned to look (once each)
     refining: Fallback | None = None  # the route a goal refinement replaced, until it is calibrated
+    refined_from = imagined_from  # that route's frame, put back with it
     refined = False  # the route is a goal refinement's, calibrated (mission.approach)
     arrived = False  # at the goal with the goal refinement still due (mission.approach)
     while True:
@@ -374,6 +376,7 @@ def run_mission(
             options=calibration,
             focus=ahead,
             focus_radius=cfg.focus_m,
+            frame=transform_points(T_start_world, imagined_from),
         )
         t_cal = time.perf_counter()
         notes: list[str] = []
@@ -385,6 +388,7 @@ def run_mission(
             route_start, image_hfov, progress = refining.route_start, refining.image_hfov, refining.progress
             T_start_world = invert_transform(T_world_start)
             previous = refining.calibration
+            imagined_from = refined_from
         refined, refining = refined or (refining is not None and not kept_goal), None
         if recal.calibration.must_not_use and previous is not None:
             notes.append(f"re-calibration voided ({voiding}); the last calibration is kept")
@@ -464,6 +468,7 @@ def run_mission(
             refining = Fallback(
                 imagination, T_world_start, fused, route_start, image_hfov, previous, progress
             )
+            refined_from = imagined_from
         arrived = False
         reimagined = None
         if why is not None and spend.left == 0:
@@ -487,6 +492,7 @@ def run_mission(
                 imagination, T_world_start, fused = new.imagination, new.T_world_start, new.fused
                 route_start, image_hfov = new.route_start, new.image_hfov
                 T_start_world = invert_transform(T_world_start)
+                imagined_from = measured.recent(1).points  # the frame it was imagined from
                 previous, progress, last_end, whole_route, no_plan = None, 0, None, False, None
                 refined = False
             else:

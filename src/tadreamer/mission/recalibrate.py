@@ -1,17 +1,28 @@
 """Re-calibration of the imagined cloud against the grown map: cold once, then warm.
 
 Cold is :func:`tadreamer.calibration.calibrate` (stage 1's FoV and scale search, then stage 2's
-hypotheses and refinement) on whatever the map holds. Warm refines the last result on the grown
-map and skips the global search (the last map is already in the right basin): one round of
-trimmed ICP for R, t and one common factor on the last result's axis ratios (stage 2's warm-up
-estimator, with the same identity-centred pose prior), on the points near the route still ahead
-(``focus``): the new returns add support far along the route, where the first frame's scale was
-extrapolated, and that is where the remaining waypoints are. Freeing the three scales there was
-tried first: on a slope the vertical scale traded against the tilt and ran from 0.99 to 0.15 over
-eight iterations. A warm result at a scale bound or with a voiding warning falls back to a cold
-calibration (said in ``how``). A cold calibration fits the measured points inside the imagining
-camera's view (:func:`~tadreamer.mission.view.in_view`, ``camera_hfov`` or else ``image_hfov``):
-the first frame at the start, the grown map's part in front of the camera after a re-imagination.
+hypotheses and refinement) on the frame the route was imagined from (``frame``: the first frame at
+the start, the frame a re-imagination was made from after one), inside the imagining camera's view
+(:func:`~tadreamer.mission.view.in_view`, ``camera_hfov`` or else ``image_hfov``). That is what
+the calibration assumes (the first imagined and measured frames share the camera) and it does not
+change while the robot moves, so a cold calibration of a route does not drift. The grown map in
+that camera's view did: it reaches past the imagined cloud (older frames, other viewpoints), and
+stage 1's spread comparison stretched the imagined cloud over it (square seed 0's second
+re-imagined route: scale 3.8 on the 86 000 in-view points, 1.1 on its frame; the sim's linear
+truth 0.96).
+
+Warm refines the last result on the grown map and skips the global search (the last map is
+already in the right basin): one round of trimmed ICP for R, t and one common factor on the last
+result's axis ratios (stage 2's warm-up estimator, with the same identity-centred pose prior), on
+the points near the route still ahead (``focus``): the new returns add support far along the route,
+where the first frame's scale was extrapolated, and that is where the remaining waypoints are.
+Freeing the three scales there was tried first: on a slope the vertical scale traded against the
+tilt and ran from 0.99 to 0.15 over eight iterations. A warm result whose overlap is short or whose
+scale jumps by more than :data:`MAX_WARM_STEP` keeps the last calibration (``how`` says why): once
+the robot leaves the spot a route was imagined from, the map near the route ahead holds much the
+imagined cloud never covered (square seed 0: 17 % overlap, where the same calibration had 71 % on
+the imagining camera's view), and the cold fallback that replaced it drifted. A warm result at a
+scale bound, or with too few points, falls back to a cold calibration (on ``frame``).
 """
 
 from __future__ import annotations
@@ -40,12 +51,17 @@ __all__ = ["Recalibration", "recalibrate"]
 
 #: A warm start is near its optimum: one round of at most this many estimator updates.
 WARM_ITERATIONS = 15
+#: A warm step that changes the common scale factor by more than this ratio (either way) keeps
+#: the last calibration: it starts in the last result's basin, so a jump that large is a fit to
+#: something else (on square seed 0 no warm step moved the scale by more than 5 %).
+MAX_WARM_STEP = 1.25
 
 
 @dataclass(frozen=True, eq=False)
 class Recalibration:
-    """A calibration and how it was reached: ``how`` is "cold", "warm" or "cold (warm fell back:
-    …)"; ``seconds`` its wall time; ``measured_points`` the map size it used."""
+    """A calibration and how it was reached: ``how`` is "cold", "warm", "warm (kept the last: …)"
+    (the last calibration, unchanged) or "cold (warm fell back: …)"; ``seconds`` its wall time;
+    ``measured_points`` the number of measured points it used."""
 
     calibration: Calibration
     how: str
@@ -71,23 +87,37 @@ def recalibrate(
     options: CalibrationOptions | None = None,
     focus: FloatArray | None = None,
     focus_radius: float = 4.0,
+    frame: FloatArray | None = None,
 ) -> Recalibration:
     """Calibrate ``imagined`` (N, 3, ``start``) against ``measured`` (M, 3, ``start``): cold
-    without ``previous`` (on the measured points in the camera's view), else warm from it (see
-    the module docstring), on the points within ``focus_radius`` of ``focus`` (K, 3, ``start``:
-    the route ahead) when enough lie there."""
+    without ``previous`` (on the points of ``frame``, the frame the route was imagined from, in
+    the camera's view; ``measured`` when None), else warm from it (see the module docstring), on
+    the points within ``focus_radius`` of ``focus`` (K, 3, ``start``: the route ahead) when enough
+    lie there."""
     options = options or CalibrationOptions()
     started = time.perf_counter()
+    seen_by = measured if frame is None else np.asarray(frame, dtype=np.float64).reshape(-1, 3)
     if previous is None or previous.must_not_use:
-        seen = in_view(measured, camera_hfov or image_hfov)
+        seen = in_view(seen_by, camera_hfov or image_hfov)
         cal = calibrate(imagined, seen, image_hfov, camera_hfov=camera_hfov, options=options)
         return Recalibration(cal, "cold", time.perf_counter() - started, len(seen))
+    whole, near = measured, imagined
     if focus is not None and len(focus) and focus_radius > 0:
-        imagined, measured = _near(imagined, measured, previous, np.asarray(focus), focus_radius, options)
-    warm, why = _warm(imagined, measured, previous, options)
+        near, measured = _near(imagined, measured, previous, np.asarray(focus), focus_radius, options)
+    warm, why, then = _warm(near, measured, previous, options)
+    if then == "short":  # the support moved off the imagined cloud, or the world disagrees with it
+        agree = _view_overlap(imagined, whole, previous, camera_hfov or image_hfov, options)
+        here = f"{100 * agree:.0f}% in the imagining camera's view"
+        if agree < options.warnings.min_overlap and warm is not None:  # voided: the loop re-imagines
+            return Recalibration(warm, f"warm ({here})", time.perf_counter() - started, len(measured))
+        why, then = f"{why}; {here}", "keep"
+    if then == "keep":
+        return Recalibration(
+            previous, f"warm (kept the last: {why})", time.perf_counter() - started, len(measured)
+        )
     if warm is not None:
         return Recalibration(warm, "warm", time.perf_counter() - started, len(measured))
-    seen = in_view(measured, camera_hfov or image_hfov)
+    seen = in_view(seen_by, camera_hfov or image_hfov)
     cal = calibrate(imagined, seen, image_hfov, camera_hfov=camera_hfov, options=options)
     return Recalibration(cal, f"cold (warm fell back: {why})", time.perf_counter() - started, len(seen))
 
@@ -114,10 +144,13 @@ def _near(
 
 def _warm(
     imagined: FloatArray, measured: FloatArray, previous: Calibration, options: CalibrationOptions
-) -> tuple[Calibration | None, str]:
+) -> tuple[Calibration | None, str, str]:
+    """The warm result, why it is not taken as it is, and what then: "use" it, "keep" the last
+    calibration, fall back to a "cold" one (no result), or its overlap is "short" (the result
+    carries the low-overlap warning)."""
     started = time.perf_counter()
     if min(len(imagined), len(measured)) < options.warnings.min_points:
-        return None, "too few points"
+        return None, "too few points", "cold"
     with threadpool_limits(1):
         prepared = prepare_measured(measured, options)
         rng = np.random.default_rng(options.seed)
@@ -155,7 +188,10 @@ def _warm(
         if math.isclose(t.scale[k], lo, rel_tol=1e-6) or math.isclose(t.scale[k], hi, rel_tol=1e-6)
     ]
     if at_bound:
-        return None, f"scale at its bound on axis {'xyz'[at_bound[0]]}"
+        return None, f"scale at its bound on axis {'xyz'[at_bound[0]]}", "cold"
+    step = _scale_step(t.scale, previous.scale)
+    if step > MAX_WARM_STEP:
+        return None, f"the scale moved by a factor {step:.2f} (more than {MAX_WARM_STEP:g})", "keep"
     cal = Calibration(
         method=f"{previous.method} (warm)",
         scale=t.scale,
@@ -178,9 +214,34 @@ def _warm(
         seed=options.seed,
         uncertainty=uncertainty,
     )
-    if cal.must_not_use:
-        return None, "; ".join(str(w) for w in cal.warnings)
-    return cal, ""
+    if cal.must_not_use:  # (the only voiding warning a warm step gives)
+        return cal, "; ".join(str(w) for w in cal.warnings), "short"
+    return cal, "", "use"
+
+
+def _view_overlap(
+    imagined: FloatArray, measured: FloatArray, last: Calibration, hfov: float, options: CalibrationOptions
+) -> float:
+    """The share of the measured points in the imagining camera's view, within the x-y box of the
+    imagined cloud placed by ``last``, that lie within the inlier distance of it: where the
+    route was imagined, whether the map still agrees with the imagination (0 with too few)."""
+    placed = last.apply_points(imagined)
+    seen = in_view(measured, hfov)
+    lo, hi = placed[:, :2].min(axis=0), placed[:, :2].max(axis=0)
+    seen = seen[np.all((seen[:, :2] >= lo) & (seen[:, :2] <= hi), axis=1)]
+    if min(len(seen), len(placed)) < options.warnings.min_points:
+        return 0.0
+    inlier = prepare_measured(seen, options).inlier_distance(options)
+    d, _ = cKDTree(placed).query(seen, distance_upper_bound=inlier)
+    return float(np.mean(np.isfinite(d)))
+
+
+def _scale_step(scale: object, last: object) -> float:
+    """The largest factor (>= 1) by which an axis scale moved from ``last``; inf when undefined."""
+    s, p = np.asarray(scale, dtype=np.float64), np.asarray(last, dtype=np.float64)
+    if not (_positive(s) and _positive(p)):
+        return math.inf
+    return float(np.exp(np.max(np.abs(np.log(s / p)))))
 
 
 def _warm_uncertainty(
