@@ -644,11 +644,14 @@ def _plan(
 
 
 def _prefix_lengths(n: int) -> list[int]:
-    """The whole route, then about two thirds, one half and one third of it (at least 2 waypoints)."""
+    """The whole route, then about two thirds, one half and one third of it, then the next two
+    waypoints and the next one (at least 2 waypoints, the first the robot's own): a robot that
+    sees only a few metres (grassland seed 6: the swell's crest 2.5 m ahead, the imagined ground
+    beyond it 0.2 m too high) goes that far and looks again instead of re-imagining from where
+    it stands (twice there, and then it stopped 11.6 m short)."""
     out = [n]
-    for frac in (2 / 3, 1 / 2, 1 / 3):
-        k = max(2, math.ceil(frac * n))
-        if k < out[-1]:
+    for k in (*(math.ceil(frac * n) for frac in (2 / 3, 1 / 2, 1 / 3)), 3, 2):
+        if 2 <= k < out[-1]:
             out.append(k)
     return out
 
