@@ -2,12 +2,13 @@
 
 A cold calibration assumes the measured cloud is what the imagination's first camera sees (stage
 1 compares the two clouds' spreads through the FoV ratio; stage 2's pose check expects the first
-frames to share the camera). At the start of a mission the map is that one frame. Later it is the
-whole grown map, which surrounds the robot: from a re-imagination mid-route most of it lies behind
-or beside the new first camera (square seed 0: the map's median point 3 m behind it), and every
-cold calibration against it was voided (turned by 135-180°, scales at their bounds, square seed 0
-and slope seed 1). :func:`in_view` keeps the part of the map that camera looks at, older frames'
-returns inside its view included (more support far out along the route).
+frames to share the camera). It fits the frame the route was imagined from
+(:mod:`tadreamer.mission.recalibrate`), the part of it in that view. The whole grown map, which
+surrounds the robot, voided every cold calibration of a re-imagined route (turned by 135-180°,
+scales at their bounds, square seed 0 and slope seed 1), and even its part in that camera's view
+reaches past the imagined cloud (older frames, other viewpoints: square seed 0's second
+re-imagined route was stretched to scale 3.8). A warm step short of overlap near the route
+ahead asks whether the map in this view still agrees with the last calibration.
 """
 
 from __future__ import annotations
