@@ -423,7 +423,7 @@ def run_mission(
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         args = (recent, remaining, imagined_world, robot, cfg, mode_cmd, command, notes)
-        result, error, covered = _plan(*args)
+        result, error, covered = _plan(*args, nearest=progress in looked)
         if result is not None:
             whole_route = covered == len(remaining)
         if result is not None and covered < len(remaining):
@@ -609,6 +609,7 @@ def _plan(
     mode: Mode,
     warm: Trajectory | None = None,
     notes: list[str] | None = None,
+    nearest: bool = False,
 ) -> tuple[PlanResult | None, str | None, int]:
     """Plan through ``waypoints`` on the measured map (with its viewpoints and the calibrated
     imagination). When the whole rest of the route cannot be planned yet (it runs beyond what is
@@ -618,11 +619,11 @@ def _plan(
     many of the waypoints it covers. ``warm``: the trajectory being executed, the replan's warm
     start (the planner follows it where it still fits). In the closed loop a failed plan is tried
     once more with the floor the rays saw empty above (:func:`~tadreamer.mission.floor.seen_floor`;
-    its note goes to ``notes``)."""
+    its note goes to ``notes``). ``nearest``: down to the next waypoint (:func:`_prefix_lengths`)."""
     n = len(waypoints)
     first_error: str | None = None
     tried: list[str] = []
-    for count in _prefix_lengths(n) if cfg.loop == "closed" else [n]:
+    for count in _prefix_lengths(n, nearest) if cfg.loop == "closed" else [n]:
         wps = Waypoints(waypoints.frame, waypoints.items[:count])
         try:
             world_map = build_map(
@@ -643,14 +644,15 @@ def _plan(
     return None, (first_error or "") + ("; shorter: " + " | ".join(tried[1:]) if len(tried) > 1 else ""), 0
 
 
-def _prefix_lengths(n: int) -> list[int]:
-    """The whole route, then about two thirds, one half and one third of it, then the next two
-    waypoints and the next one (at least 2 waypoints, the first the robot's own): a robot that
-    sees only a few metres (grassland seed 6: the swell's crest 2.5 m ahead, the imagined ground
-    beyond it 0.2 m too high) goes that far and looks again instead of re-imagining from where
-    it stands (twice there, and then it stopped 11.6 m short)."""
+def _prefix_lengths(n: int, nearest: bool = False) -> list[int]:
+    """The whole route, then about two thirds, one half and one third of it (at least 2
+    waypoints, the first the robot's own); with ``nearest`` (the robot has turned to look from
+    here already) then the next two waypoints and the next one: a robot that sees only a few
+    metres (grassland seed 6: the swell's crest 2.5 m ahead, the imagined ground beyond it 0.2 m
+    too high) goes that far and looks again instead of re-imagining from where it stands (twice
+    there, and then it stopped 11.62 m short)."""
     out = [n]
-    for k in (*(math.ceil(frac * n) for frac in (2 / 3, 1 / 2, 1 / 3)), 3, 2):
+    for k in (*(math.ceil(frac * n) for frac in (2 / 3, 1 / 2, 1 / 3)), *((3, 2) if nearest else ())):
         if 2 <= k < out[-1]:
             out.append(k)
     return out
