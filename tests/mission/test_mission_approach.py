@@ -64,7 +64,7 @@ def test_not_due_when_off_made_already_out_of_budget_or_imagined_from_close_by()
 
 
 def test_refinement_state_through_a_round_its_calibration_and_a_new_route():
-    fallback = Fallback(None, np.eye(4), None, None, 1.0, None, 3)  # type: ignore[arg-type]
+    fallback = Fallback(None, np.eye(4), None, None, 1.0, None, 3, np.zeros((0, 3)))  # type: ignore[arg-type]
     start = Refinement(3.0)
     assert not start.holds_goal and not start.arrived
     pts = np.array([[0.0, 0.0, 0.0]])

@@ -100,7 +100,8 @@ def refine_support(measured: MeasuredMap) -> FloatArray:
 class Fallback:
     """The route a refinement replaced, to put back when the new route's calibration is voided:
     the imagination, its odometry pose, fused cloud, waypoints (``start``), image hfov, the last
-    calibration used and the route progress."""
+    calibration used, the route progress and the measured frame it was imagined from (world;
+    its cold calibrations fit that frame)."""
 
     imagination: Imagination
     T_world_start: FloatArray
@@ -109,6 +110,7 @@ class Fallback:
     image_hfov: float
     calibration: Calibration | None
     progress: int
+    frame: FloatArray
 
     def note(self, voiding: str) -> str:
         """What the iteration's notes say when the fallback is taken."""

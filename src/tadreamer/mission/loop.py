@@ -329,6 +329,7 @@ def run_mission(
     measured, update = MeasuredMap.empty(cfg.voxel_m, cfg.max_map_points).add(
         first.cloud_in_world(), first.origin
     )
+    imagined_from = measured.points  # the frame the route was imagined from: its cold calibrations fit it
     iterations: list[Iteration] = []
     executed: list[Execution] = []
     previous: Calibration | None = None
@@ -375,6 +376,7 @@ def run_mission(
             options=calibration,
             focus=ahead,
             focus_radius=cfg.focus_m,
+            frame=transform_points(T_start_world, imagined_from),
         )
         t_cal = time.perf_counter()
         notes: list[str] = []
@@ -387,6 +389,7 @@ def run_mission(
             route_start, image_hfov, progress = back.route_start, back.image_hfov, back.progress
             T_start_world = invert_transform(T_world_start)
             previous = back.calibration
+            imagined_from = back.frame
         if recal.calibration.must_not_use and previous is not None:
             notes.append(f"re-calibration voided ({voiding}); the last calibration is kept")
         else:
@@ -421,7 +424,7 @@ def run_mission(
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         args = (recent, remaining, imagined_world, robot, cfg, mode_cmd, command, notes)
-        result, error, covered = _plan(*args)
+        result, error, covered = _plan(*args, nearest=progress in looked)
         if result is not None:
             whole_route = covered == len(remaining)
         if result is not None and covered < len(remaining):
@@ -462,9 +465,8 @@ def run_mission(
             iterations_left=cfg.max_iterations - len(iterations), same_mode=mode_cmd is goal_mode,
         ):  # fmt: skip
             why = REFINE_REASON
-            refinement = refinement.made(
-                Fallback(imagination, T_world_start, fused, route_start, image_hfov, previous, progress)
-            )
+            replaced = (imagination, T_world_start, fused, route_start, image_hfov, previous, progress)
+            refinement = refinement.made(Fallback(*replaced, imagined_from))
         else:
             refinement = refinement.passed()
         reimagined = None
@@ -489,6 +491,7 @@ def run_mission(
                 imagination, T_world_start, fused = new.imagination, new.T_world_start, new.fused
                 route_start, image_hfov = new.route_start, new.image_hfov
                 T_start_world = invert_transform(T_world_start)
+                imagined_from = measured.recent(1).points  # the frame it was imagined from
                 previous, progress, last_end, whole_route, no_plan = None, 0, None, False, None
                 refinement = refinement.rerouted()
             else:
@@ -604,6 +607,7 @@ def _plan(
     mode: Mode,
     warm: Trajectory | None = None,
     notes: list[str] | None = None,
+    nearest: bool = False,
 ) -> tuple[PlanResult | None, str | None, int]:
     """Plan through ``waypoints`` on the measured map (with its viewpoints and the calibrated
     imagination). When the whole rest of the route cannot be planned yet (it runs beyond what is
@@ -613,12 +617,12 @@ def _plan(
     many of the waypoints it covers. ``warm``: the trajectory being executed, the replan's warm
     start (the planner follows it where it still fits). In the closed loop a failed plan is tried
     once more with the floor the rays saw empty above (:func:`~tadreamer.mission.floor.seen_floor`;
-    its note goes to ``notes``)."""
+    its note goes to ``notes``). ``nearest``: down to the next waypoint (:func:`_prefix_lengths`)."""
     n = len(waypoints)
     first_error: str | None = None
     tried: list[str] = []
     builds = MapBuilds(measured, imagined, robot)  # a prefix selecting what the route did: its map
-    for count in _prefix_lengths(n) if cfg.loop == "closed" else [n]:
+    for count in _prefix_lengths(n, nearest) if cfg.loop == "closed" else [n]:
         wps = Waypoints(waypoints.frame, waypoints.items[:count])
         try:
             world_map = builds.build(wps.positions, wps[0].position if mode is Mode.GROUND else None)
@@ -632,12 +636,16 @@ def _plan(
     return None, (first_error or "") + ("; shorter: " + " | ".join(tried[1:]) if len(tried) > 1 else ""), 0
 
 
-def _prefix_lengths(n: int) -> list[int]:
-    """The whole route, then about two thirds, one half and one third of it (at least 2 waypoints)."""
+def _prefix_lengths(n: int, nearest: bool = False) -> list[int]:
+    """The whole route, then about two thirds, one half and one third of it (at least 2
+    waypoints, the first the robot's own); with ``nearest`` (the robot has turned to look from
+    here already) then the next two waypoints and the next one: a robot that sees only a few
+    metres (grassland seed 6: the swell's crest 2.5 m ahead, the imagined ground beyond it 0.2 m
+    too high) goes that far and looks again instead of re-imagining from where it stands (twice
+    there, and then it stopped 11.62 m short)."""
     out = [n]
-    for frac in (2 / 3, 1 / 2, 1 / 3):
-        k = max(2, math.ceil(frac * n))
-        if k < out[-1]:
+    for k in (*(math.ceil(frac * n) for frac in (2 / 3, 1 / 2, 1 / 3)), *((3, 2) if nearest else ())):
+        if 2 <= k < out[-1]:
             out.append(k)
     return out
 
