@@ -112,20 +112,22 @@ def test_the_config_key_defaults_validates_and_turns_off_with_zero():
 
 
 @pytest.fixture(scope="module")
-def notice_0():
-    """notice seed 0: on main the closed loop stops at its calibrated goal 0.89 m from the true one."""
-    return {m: simulated_mission("notice", 0, MissionConfig(refine_goal_m=m)) for m in (0.0, 3.0)}
+def red_box_1_9():
+    """red-box-1 seed 9: without the refinement the closed loop stops at its calibrated goal 0.53 m
+    from the true one (notice seed 0, 0.89 m before, now re-imagines near its goal for a landing
+    cell and succeeds without it)."""
+    return {m: simulated_mission("red-box-1", 9, MissionConfig(refine_goal_m=m)) for m in (0.0, 3.0)}
 
 
 @pytest.mark.slow
-def test_the_refinement_turns_a_miss_at_the_calibrated_goal_into_a_success(notice_0):
-    plain, plain_checks, plain_error = notice_0[0.0]
+def test_the_refinement_turns_a_miss_at_the_calibrated_goal_into_a_success(red_box_1_9):
+    plain, plain_checks, plain_error = red_box_1_9[0.0]
     assert plain.reached and not plain_checks["reached"] and plain_error > 0.5  # at its goal, a miss
-    result, checks, error = notice_0[3.0]
+    result, checks, error = red_box_1_9[3.0]
     assert all(checks.values()) and result.reached and error < 0.3
     (round_,) = result.reimagination.rounds
     assert round_.reason == REFINE_REASON and round_.error is None and result.videos == 2
-    true_goal = get_scenario("notice").route.positions[-1]
+    true_goal = get_scenario("red-box-1").route.positions[-1]
     assert np.hypot(*(result.goal - true_goal)[:2]) < 0.3 < np.hypot(*(plain.goal - true_goal)[:2])
     assert np.allclose(result.T_world_start[:3, 3], round_.position)  # the route imagined from close by
     made = next(it.index for it in result.iterations if it.reimagination is not None)
@@ -155,9 +157,9 @@ def _mission(scenario: str, seed: int, imaginer=None):
 
 
 @pytest.mark.slow
-def test_a_failed_refinement_keeps_the_goal_and_the_mission_goes_on(notice_0):
-    plain = notice_0[0.0][0]
-    result, _ = _mission("notice", 0, _FailingRounds)
+def test_a_failed_refinement_keeps_the_goal_and_the_mission_goes_on(red_box_1_9):
+    plain = red_box_1_9[0.0][0]
+    result, _ = _mission("red-box-1", 9, _FailingRounds)
     (round_,) = result.reimagination.rounds
     assert round_.reason == REFINE_REASON and round_.error == "the video service said no"
     notes = [n for it in result.iterations for n in it.warnings]
@@ -167,8 +169,8 @@ def test_a_failed_refinement_keeps_the_goal_and_the_mission_goes_on(notice_0):
 
 
 @pytest.mark.slow
-def test_a_voided_refinement_calibration_puts_the_old_route_back(monkeypatch, notice_0):
-    plain = notice_0[0.0][0]
+def test_a_voided_refinement_calibration_puts_the_old_route_back(monkeypatch, red_box_1_9):
+    plain = red_box_1_9[0.0][0]
     real = loop_module.recalibrate
     first: list[np.ndarray] = []
 
@@ -181,7 +183,7 @@ def test_a_voided_refinement_calibration_puts_the_old_route_back(monkeypatch, no
         return dataclasses.replace(recal, calibration=dataclasses.replace(recal.calibration, warnings=(bad,)))
 
     monkeypatch.setattr(loop_module, "recalibrate", voiding)
-    result, _ = _mission("notice", 0)
+    result, _ = _mission("red-box-1", 9)
     (round_,) = result.reimagination.rounds
     assert round_.reason == REFINE_REASON and round_.error is None
     notes = [n for it in result.iterations for n in it.warnings]
