@@ -61,9 +61,11 @@ ros: $(STAMP)
 	  || { echo "make ros: as root, run: apt-get install $(ROS_DEBS)" >&2; exit 1; }
 	$(PY) -c "from tadreamer.ros.node import import_rospy; print('rospy:', import_rospy().__file__)"
 
-# ruff, then the type checker (mypy: strict on the core, see [tool.mypy] in pyproject.toml).
+# ruff (the rules, then the layout: `ruff format .` fixes the latter), then the type checker
+# (mypy: strict on the core, see [tool.mypy] in pyproject.toml).
 lint: $(STAMP)
 	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 	$(PY) -m mypy
 
 # Results must not depend on the CPU or the load: the determinism-sensitive tests and a fixed

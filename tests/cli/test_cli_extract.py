@@ -32,8 +32,10 @@ def write_bag(path, storage=None, *, n=10, image_encoding="rgb8", cloud_msgs=Tru
     with BagWriter(path, storage) as bag:
         f = bag.factory
         if tf:  # camera optical frame at base_link, LiDAR 10 cm above it with FLU axes
-            transforms = [StampedTransform("base_link", "cam", T0, make_transform(M_START_CAM)),
-                          StampedTransform("base_link", "odin1_lidar", T0, make_transform(None, [0, 0, 0.1]))]
+            transforms = [
+                StampedTransform("base_link", "cam", T0, make_transform(M_START_CAM)),
+                StampedTransform("base_link", "odin1_lidar", T0, make_transform(None, [0, 0, 0.1])),
+            ]
             bag.write("/tf_static", TF_MSGTYPE, T0, build_tf_message(f, transforms))
         K = Intrinsics(20.0, 20.0, 8.0, 6.0, 16, 12)
         bag.write("/odin1/camera_info", "sensor_msgs/msg/CameraInfo", T0, f.camera_info(K, T0, "cam"))

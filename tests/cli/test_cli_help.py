@@ -129,9 +129,7 @@ def test_the_documents_have_command_lines() -> None:
     assert len(readme) >= 15 and any("plan" in line for line in readme)
 
 
-@pytest.mark.parametrize(
-    ("doc", "line"), LINES, ids=[f"{d.name}:{i}" for i, (d, _) in enumerate(LINES)]
-)
+@pytest.mark.parametrize(("doc", "line"), LINES, ids=[f"{d.name}:{i}" for i, (d, _) in enumerate(LINES)])
 def test_documented_command_lines_name_commands_and_options_that_exist(doc: Path, line: str) -> None:
     """Parsing with --help appended checks the command and every option name without running it."""
     argv = _argv(line)

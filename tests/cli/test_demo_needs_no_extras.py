@@ -33,7 +33,9 @@ for name in list(sys.modules):
 from pathlib import Path
 root = Path(sys.argv[2])
 """
-SCRIPT = BLOCKER + """
+SCRIPT = (
+    BLOCKER
+    + """
 from tadreamer.experiments.demo import demo_config
 from tadreamer.experiments.verdict import sim_judge
 from tadreamer.pipeline import run_pipeline
@@ -49,9 +51,12 @@ result = run_pipeline(run, judge=sim_judge(root / "source"))
 assert result.report is not None and result.verdict and "reached" in result.verdict
 print("demo path ok without", sorted(BLOCKED))
 """
+)
 
 
-CLOSED = BLOCKER + """
+CLOSED = (
+    BLOCKER
+    + """
 import json
 import tadreamer.mission
 real = tadreamer.mission.MissionConfig
@@ -62,6 +67,7 @@ summary = json.loads((root / "closed" / "mission" / "summary.json").read_text())
 assert (root / "closed" / "report.html").is_file() and summary["judge"] and summary["iterations"] == 2
 print("demo path ok without", sorted(BLOCKED))
 """
+)
 
 
 @pytest.mark.parametrize("script", [CLOSED, SCRIPT], ids=["closed", "open"])

@@ -143,7 +143,6 @@ def test_sample_interval_must_be_positive(tmp_path):
         sample_frames(path, interval_s=0)
 
 
-
 def test_the_same_frames_always_encode_to_the_same_bytes(tmp_path):
     # the pipeline decides what to re-run by the files' hashes; libx264's defaults (macroblock
     # tree, threads) gave a different file on most runs, more often under load

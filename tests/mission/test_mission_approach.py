@@ -86,16 +86,26 @@ def test_refinement_state_through_a_round_its_calibration_and_a_new_route():
     assert start.failed() == (start, False)
     assert start.arrive().arrived and not start.arrive().passed().arrived
     assert start.arrive().due(  # the arrival it holds counts, the given one wins
-        position=np.array([6.0, 0.0, 1.0]), goal=GOAL, imagined_from=START, spend=ReimaginationSpend(2),
+        position=np.array([6.0, 0.0, 1.0]),
+        goal=GOAL,
+        imagined_from=START,
+        spend=ReimaginationSpend(2),
         iterations_left=30,
     )
     assert not start.due(
-        position=np.array([6.0, 0.0, 1.0]), goal=GOAL, imagined_from=START, spend=ReimaginationSpend(2),
+        position=np.array([6.0, 0.0, 1.0]),
+        goal=GOAL,
+        imagined_from=START,
+        spend=ReimaginationSpend(2),
         iterations_left=30,
     )
     assert not Refinement(0.0).due(
-        position=np.array([9.0, 0.0, 1.0]), goal=GOAL, imagined_from=START, spend=ReimaginationSpend(2),
-        iterations_left=30, arrived=True,
+        position=np.array([9.0, 0.0, 1.0]),
+        goal=GOAL,
+        imagined_from=START,
+        spend=ReimaginationSpend(2),
+        iterations_left=30,
+        arrived=True,
     )
 
 

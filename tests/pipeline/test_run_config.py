@@ -178,7 +178,7 @@ def test_backend_options_from_the_toml_reach_the_backends(tmp_path, monkeypatch)
         '[run]\nout = "r"\ncache = false\n[observation]\nfolder = "obs"\n'
         '[imagine.vlm]\nbackend = "openai"\n[imagine.vlm.options]\ntemperature = 0.25\nmax_retries = 5\n'
         '[imagine.video]\nbackend = "dashscope"\n[imagine.video.options]\nwatermark = true\ntimeout_s = 7\n'
-        '[reconstruct.options]\nprocess_res = 336\n',
+        "[reconstruct.options]\nprocess_res = 336\n",
         encoding="utf-8",
     )
     config = load_run_config(path).validate()

@@ -77,7 +77,10 @@ def test_sim_round_trip_equals_the_simulator_before_the_move(sim_video, pinned):
     # bit-identical to fusing the simulator's own reconstruction in this process …
     direct = fuse_reconstruction(
         simulate_candidate(
-            get_scenario("kfc"), seed=1, failures=["moving-object"], config=CONFIG,
+            get_scenario("kfc"),
+            seed=1,
+            failures=["moving-object"],
+            config=CONFIG,
             distortion=distortion_preset("independent"),
         ).reconstruction,
         stride=stride,

@@ -159,7 +159,11 @@ ROUND = {"iteration": 1, "reason": "the route ahead is blocked", "videos": 2, "e
 @pytest.mark.parametrize(
     "where",
     [
-        ("summary.json", "reimagination", {"count": 1, "max": 2, "reasons": [ROUND["reason"]], "rounds": [ROUND]}),  # noqa: E501
+        (
+            "summary.json",
+            "reimagination",
+            {"count": 1, "max": 2, "reasons": [ROUND["reason"]], "rounds": [ROUND]},
+        ),
         ("iter-1/iteration.json", "reimagination", {k: v for k, v in ROUND.items() if k != "iteration"}),
     ],
 )

@@ -58,7 +58,10 @@ def test_default_distortion_is_far_from_metric(small_imagination):
 
 def test_zoom_only_keeps_the_camera_still_and_zooms(small_imagination):
     im = simulate_candidate(
-        get_scenario("slope"), seed=0, distortion=Distortion.identity(), failures=["zoom-only"],
+        get_scenario("slope"),
+        seed=0,
+        distortion=Distortion.identity(),
+        failures=["zoom-only"],
         config=small_imagination,
     )
     assert [f.kind for f in im.failures] == [Failure.ZOOM_ONLY] and not im.valid
@@ -82,7 +85,10 @@ def test_moving_object_moves_in_the_imagined_world(small_imagination):
     scenario = get_scenario("red-box-2")
     still = simulate_candidate(scenario, seed=0, distortion=Distortion.identity(), config=small_imagination)
     moving = simulate_candidate(
-        scenario, seed=0, distortion=Distortion.identity(), failures=["moving-object"],
+        scenario,
+        seed=0,
+        distortion=Distortion.identity(),
+        failures=["moving-object"],
         config=small_imagination,
     )
     label = moving.failures[0]

@@ -140,9 +140,7 @@ def _result(
     )
 
 
-def _quality(
-    problem: CalibrationProblem, transform: ScaledTransform
-) -> tuple[float, float, float, PairSet]:
+def _quality(problem: CalibrationProblem, transform: ScaledTransform) -> tuple[float, float, float, PairSet]:
     """rmse, overlap and inlier distance at the final map, on sets drawn the same way for every
     method, and the pairs they come from (the stated bound is estimated on them)."""
     rng = generator(problem.options.seed, Stream.QUALITY)

@@ -161,10 +161,9 @@ class ScaleOptions(_Record):
 
     SECTION: ClassVar[str] = "scales"
 
-    bounds: tuple[float, float] = _opt((0.02, 50.0), (
-        "every composite per-axis scale stays "
-        "inside (low, high)"
-    ))
+    bounds: tuple[float, float] = _opt(
+        (0.02, 50.0), ("every composite per-axis scale stays inside (low, high)")
+    )
     stage2_bounds: tuple[float, float] = _opt(
         (0.5, 2.0), "stage 2 may change the stage-1 scale by a factor inside (low, high) only (contains 1)"
     )
@@ -243,10 +242,11 @@ class CorrespondenceOptions(_Record):
     SECTION: ClassVar[str] = "correspondences"
 
     points: int = _opt(
-        3000, (
+        3000,
+        (
             "forward pairs (imagined points the sensor could see) and "
             "backward pairs (measured points) per round"
-        )
+        ),
     )
     tree_points: int = _opt(12000, "imagined points inside the window that the backward queries search")
     trim_forward: float = _opt(0.6, "fraction of the forward pairs kept (the closest, by weighted distance)")
@@ -267,10 +267,11 @@ class CorrespondenceOptions(_Record):
     ray_resolution_deg: float = _opt(1.0, "cell size (°) of the sensor window's ray grid")
     window_dilation: int = _opt(1, "cells the window's angular extent is dilated by (not its range limit)")
     range_margin: float = _opt(
-        0.0, (
+        0.0,
+        (
             "an imagined point is visible up to reach·(1 + this) + "
             "range_margin_m (a margin biases the scale low)"
-        )
+        ),
     )
     range_margin_m: float = _opt(0.0, "absolute range margin (m), see range_margin")
 
@@ -310,10 +311,9 @@ class IcpOptions(_Record):
         "past steps of safeguarded Anderson acceleration (0: plain ICP; Anderson's extrapolation amplifies "
         "last-bit rounding, so its results move with the CPU)",
     )
-    criteria: ConvergenceCriteria = field(default_factory=ConvergenceCriteria, metadata={"help": (
-        "when one round "
-        "stops"
-    )})
+    criteria: ConvergenceCriteria = field(
+        default_factory=ConvergenceCriteria, metadata={"help": ("when one round stops")}
+    )
 
     def __post_init__(self) -> None:
         self._integers({"rounds": 1, "anderson_depth": 0})
@@ -330,32 +330,32 @@ class Stage2Options(_Record):
     SECTION: ClassVar[str] = "stage2"
 
     refine_points: int = _opt(
-        3000, (
+        3000,
+        (
             "points per direction of the final refinement (4× in its "
             "backward tree); 6000 is more accurate, slower"
-        )
+        ),
     )
-    hypothesis_grid: int = _opt(5, (
-        "the first start's grid of factors per axis group "
-        "(1: start from stage 1 alone)"
-    ))
+    hypothesis_grid: int = _opt(
+        5, ("the first start's grid of factors per axis group (1: start from stage 1 alone)")
+    )
     hypothesis_range: float = _opt(1.5, "factors of the hypotheses span [1/this, this]")
     hypothesis_points: int = _opt(300, "points per direction of one hypothesis' short similarity ICP")
     hypothesis_iterations: int = _opt(6, "estimator updates of one hypothesis")
     hypothesis_keep: int = _opt(3, "distinct best hypotheses that are screened")
     alternative_grid: int = _opt(3, "grid of factors per axis group around each alternative stage-1 start")
-    screen_points: int = _opt(500, (
-        "points per direction of the screening runs (and "
-        "of stage 1 when stage 2 follows)"
-    ))
+    screen_points: int = _opt(
+        500, ("points per direction of the screening runs (and of stage 1 when stage 2 follows)")
+    )
     screen_iterations: int = _opt(10, "estimator updates per screening run")
     pose_prior: float = _opt(0.0, "weight λ_t of λ_t·‖t‖² (the first frames share the camera); 0: off")
     rotation_prior: float = _opt(0.0, "weight λ of λ·ℓ²·(3 − tr R), ℓ the measured median range; 0: off")
     observability_ratio: float = _opt(
-        0.15, (
+        0.15,
+        (
             "an axis the visible imagined points spread along by less than "
             "this × the largest keeps its stage-1 scale"
-        )
+        ),
     )
     information_ratio: float = _opt(
         0.015, "an axis along an information eigenvalue below this × the median keeps its stage-1 scale"
@@ -418,10 +418,9 @@ class WarningOptions(_Record):
     SECTION: ClassVar[str] = "warnings"
 
     min_points: int = _opt(100, "too-few-points below this many points in either cloud")
-    min_overlap: float = _opt(0.3, (
-        "low-overlap below this fraction of measured "
-        "points near the calibrated cloud"
-    ))
+    min_overlap: float = _opt(
+        0.3, ("low-overlap below this fraction of measured points near the calibrated cloud")
+    )
     inlier_distance: float | None = _opt(
         None,
         (
@@ -435,17 +434,15 @@ class WarningOptions(_Record):
     plausible_translation: float = _opt(
         0.3, "implausible-pose when the map moves the cloud farther than this × the measured median range"
     )
-    plausible_rotation_deg: float = _opt(20.0, (
-        "implausible-pose when the map turns the "
-        "cloud by more than this (°)"
-    ))
+    plausible_rotation_deg: float = _opt(
+        20.0, ("implausible-pose when the map turns the cloud by more than this (°)")
+    )
 
     def __post_init__(self) -> None:
         self._integers({"min_points": 1})
-        self._numbers(("min_overlap", (
-            ""
-            "stage1_observability_ratio"
-        ), "plausible_translation", "plausible_rotation_deg"))
+        self._numbers(
+            ("min_overlap", ("stage1_observability_ratio"), "plausible_translation", "plausible_rotation_deg")
+        )
         self._within("min_overlap", 0.0, 1.0, closed_low=True, closed_high=True)
         self._within("stage1_observability_ratio", 0.0, 1.0, closed_low=True, closed_high=False)
         self._within("plausible_translation", 0.0, math.inf, closed_low=False, closed_high=False)
@@ -496,27 +493,22 @@ class CalibrationOptions(_Record):
     """Settings shared by every calibration method; each group is its own record."""
 
     scales: ScaleOptions = field(default_factory=ScaleOptions, metadata={"help": "bounds on the scales"})
-    search: SearchOptions = field(default_factory=SearchOptions, metadata={"help": (
-        "stage 1's global scale "
-        "search"
-    )})
-    levelling: LevellingOptions = field(default_factory=LevellingOptions, metadata={"help": (
-        "stage 1's tilt from the "
-        "dominant planes"
-    )})
-    correspondences: CorrespondenceOptions = field(default_factory=CorrespondenceOptions, metadata={"help": (
-        "pairs, trimming, range "
-        "weights, window"
-    )})
+    search: SearchOptions = field(
+        default_factory=SearchOptions, metadata={"help": ("stage 1's global scale search")}
+    )
+    levelling: LevellingOptions = field(
+        default_factory=LevellingOptions, metadata={"help": ("stage 1's tilt from the dominant planes")}
+    )
+    correspondences: CorrespondenceOptions = field(
+        default_factory=CorrespondenceOptions, metadata={"help": ("pairs, trimming, range weights, window")}
+    )
     icp: IcpOptions = field(default_factory=IcpOptions, metadata={"help": "the trimmed ICP loop"})
-    stage2: Stage2Options = field(default_factory=Stage2Options, metadata={"help": (
-        "stage 2's multi-start, screening "
-        "and refinement"
-    )})
-    warnings: WarningOptions = field(default_factory=WarningOptions, metadata={"help": (
-        "quality thresholds of the "
-        "warnings"
-    )})
+    stage2: Stage2Options = field(
+        default_factory=Stage2Options, metadata={"help": ("stage 2's multi-start, screening and refinement")}
+    )
+    warnings: WarningOptions = field(
+        default_factory=WarningOptions, metadata={"help": ("quality thresholds of the warnings")}
+    )
     uncertainty: UncertaintyOptions = field(
         default_factory=UncertaintyOptions, metadata={"help": "the 95 % bound on every calibrated point"}
     )
@@ -525,10 +517,11 @@ class CalibrationOptions(_Record):
     )
     median_resolution_deg: float = _opt(0.5, "ray-grid cell size (°) of the global-median baseline")
     max_imagined_points: int = _opt(
-        60000, (
+        60000,
+        (
             "at most this many imagined points (a seeded subsample) "
             "take part in the fit; the map applies to all"
-        )
+        ),
     )
     first_frame_share: float = _opt(
         0.0,

@@ -141,9 +141,7 @@ def preflight(
         check(path, force=force, inputs=given, flag=flag)
 
 
-ForceOption = Annotated[
-    bool, typer.Option("--force", help="Replace existing outputs (never an input).")
-]
+ForceOption = Annotated[bool, typer.Option("--force", help="Replace existing outputs (never an input).")]
 QuietOption = Annotated[
     bool, typer.Option("--quiet", "-q", help="No progress on stderr (shown only on a terminal anyway).")
 ]
@@ -251,14 +249,11 @@ def read_cloud_option(
         warn(f"{flag} {path}: dropped {count} of {total} points with NaN/inf coordinates")
 
     try:
-        return read_cloud(
-            path, frame=frame, nonfinite="drop" if drop_nonfinite else "error", on_drop=dropped
-        )
+        return read_cloud(path, frame=frame, nonfinite="drop" if drop_nonfinite else "error", on_drop=dropped)
     except NonFiniteCloudError as exc:
         raise InputFileError(
             path,
-            f"{exc.count} of {exc.total} points have NaN/inf coordinates; pass --drop-nonfinite to "
-            "drop them",
+            f"{exc.count} of {exc.total} points have NaN/inf coordinates; pass --drop-nonfinite to drop them",
         ) from None
 
 

@@ -71,9 +71,7 @@ def plan_command(
     ],
     waypoints_path: Annotated[
         Path,
-        typer.Option(
-            "--waypoints", metavar="FILE", help="Waypoints JSON in 'world', every one with a mode."
-        ),
+        typer.Option("--waypoints", metavar="FILE", help="Waypoints JSON in 'world', every one with a mode."),
     ],
     out: Annotated[
         Path, typer.Option("--out", metavar="FILE", help="Trajectory JSON to write: robot, samples, metrics.")

@@ -56,7 +56,10 @@ def render_command(
     frames: Annotated[
         int,
         typer.Option(
-            "--frame-count", metavar="N", min=1, max=MAX_FRAMES,
+            "--frame-count",
+            metavar="N",
+            min=1,
+            max=MAX_FRAMES,
             help="Observation clip length in frames (0.25 s apart).",
         ),
     ] = 5,

@@ -293,4 +293,3 @@ def run_pipeline_bench(
     outcomes = (executor or SerialExecutor()).run(tasks, on_result=done)
     cells = tuple(o.unwrap() for o in outcomes)  # a cell that raised is a bug: raise it, in order
     return PipelineBench(cells, opts, stamp, machine(), load, time.perf_counter() - started)
-

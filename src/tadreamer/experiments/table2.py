@@ -376,7 +376,6 @@ def _pair(made: float, marde: float) -> str:
     return f"{made:.3f} / {marde:.2f}"
 
 
-
 def run_table2(
     config: Table2Config | None = None,
     progress: Callable[[str], None] | None = None,

@@ -68,9 +68,10 @@ def judge_sim_run(run: Path) -> dict[str, Any]:
         "goal_tolerance_m": GOAL_TOLERANCE_M,
         "expected_modes": expected,
     }
-    if not (Path(run) / "plan" / "trajectory.json").is_file() or not (
-        Path(run) / "plan" / "waypoints.json"
-    ).is_file():
+    if (
+        not (Path(run) / "plan" / "trajectory.json").is_file()
+        or not (Path(run) / "plan" / "waypoints.json").is_file()
+    ):
         return {
             **record,
             "reached": False,

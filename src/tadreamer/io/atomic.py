@@ -125,9 +125,7 @@ def check_output_dir(
     return target
 
 
-def prepare_output_dir(
-    out: str | Path, *, force: bool, inputs: Inputs = (), flag: str | None = None
-) -> Path:
+def prepare_output_dir(out: str | Path, *, force: bool, inputs: Inputs = (), flag: str | None = None) -> Path:
     """Check that folder ``out`` may be (re)written (:func:`check_output_dir`) and return it.
 
     ``inputs`` are ``(what, path)`` pairs such as ``("bag", bag_path)``; ``out`` may neither be one of

@@ -267,9 +267,7 @@ def _write_pcd(tmp: Path, cloud: PointCloud, binary: bool, compressed: bool) -> 
             types.append(dtype.type)
         names.append(name)
     pcd = PcdCloud.from_points(arrays, names, types)
-    encoding = (
-        (Encoding.BINARY_COMPRESSED if compressed else Encoding.BINARY) if binary else Encoding.ASCII
-    )
+    encoding = (Encoding.BINARY_COMPRESSED if compressed else Encoding.BINARY) if binary else Encoding.ASCII
     pcd.save(tmp, encoding=encoding)
 
 

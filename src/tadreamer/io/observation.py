@@ -592,9 +592,7 @@ def _key(path: Path, data: dict[str, Any], key: str) -> Any:
     return data[key]
 
 
-def _frames(
-    path: Path, doc: dict[str, Any], root: Path
-) -> tuple[list[FrameRecord], str, str, float | None]:
+def _frames(path: Path, doc: dict[str, Any], root: Path) -> tuple[list[FrameRecord], str, str, float | None]:
     entries = _key(path, doc, "frames")
     if not isinstance(entries, list) or not entries:
         raise InputFileError(path, "'frames' must be a non-empty list")

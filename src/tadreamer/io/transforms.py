@@ -197,8 +197,9 @@ def read_transform_file(path: str | Path) -> list[NamedTransform]:
     if not found:
         example = "T_cam_sensor, T_world_start"
         raise InputFileError(
-            p, f"holds no transform: expected keys T_<a>_<b> with frames {_FRAMES.replace('|', ', ')} "
-            f"(e.g. {example})"
+            p,
+            f"holds no transform: expected keys T_<a>_<b> with frames {_FRAMES.replace('|', ', ')} "
+            f"(e.g. {example})",
         )
     return found
 

@@ -39,6 +39,7 @@ __all__ = [
     "robot_config_from_dict",
 ]
 
+
 def _param(
     default: float, *, minimum: float = 0.0, strict: bool = True, maximum: float | None = None, doc: str = ""
 ) -> Any:

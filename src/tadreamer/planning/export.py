@@ -92,9 +92,7 @@ def px4_csv(traj: Trajectory) -> str:
     """:func:`px4_setpoints` as CSV text, one row per sample (:data:`PX4_CSV_COLUMNS`): NED metres,
     m/s, m/s², yaw clockwise from north; ``mode`` is ``ground`` or ``air`` (PX4 has no such field)."""
     sp = px4_setpoints(traj)
-    numbers = np.column_stack(
-        [sp["position"], sp["velocity"], sp["acceleration"], sp["yaw"], sp["yawspeed"]]
-    )
+    numbers = np.column_stack([sp["position"], sp["velocity"], sp["acceleration"], sp["yaw"], sp["yawspeed"]])
     numbers = numbers + 0.0  # no "-0.000000"
     buf = io.StringIO()
     buf.write(",".join(PX4_CSV_COLUMNS) + "\n")

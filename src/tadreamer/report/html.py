@@ -439,9 +439,8 @@ class _Run:
             number = int(folder.name.split("-")[-1]) if folder.name.split("-")[-1].isdigit() else 0
             a = attempts.get(number, {})
             why = "; ".join(a.get("reasons", [])) or _plan_failure(self.m, number)
-            title = (
-                f"attempt {number}: {a.get('candidate', '?')} — {a.get('verdict', 'not used')}"
-                + (f" ({why})" if why else "")
+            title = f"attempt {number}: {a.get('candidate', '?')} — {a.get('verdict', 'not used')}" + (
+                f" ({why})" if why else ""
             )
             attempt = self._calibration_block(f"feedback/{folder.name}/", f"attempt {number}")
             if attempt is not None:

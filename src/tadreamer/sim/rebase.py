@@ -39,10 +39,10 @@ def rebase_scenario(
     scenario: Scenario, T_world_body: FloatArray, mode: Mode | None = None, scene: Scene | None = None
 ) -> Scenario:
     """``scenario`` from the level body pose of ``T_world_body`` (``world``; its yaw is kept,
-    roll and pitch dropped as the sim's bodies are level), the robot in ``mode`` (None: the
-    route's mode where the robot is), in ``scene``
-    (default: the scenario's). ValidationError when the robot is less than :data:`MIN_REST_M` from
-the route's end."""
+        roll and pitch dropped as the sim's bodies are level), the robot in ``mode`` (None: the
+        route's mode where the robot is), in ``scene``
+        (default: the scenario's). ValidationError when the robot is less than :data:`MIN_REST_M` from
+    the route's end."""
     T = as_transform(T_world_body, "T_world_body")
     p, yaw = np.asarray(T[:3, 3], dtype=np.float64), yaw_from_rotation(T[:3, :3])
     T0 = scenario.T_world_start

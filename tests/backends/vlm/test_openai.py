@@ -180,7 +180,6 @@ def test_every_model_studio_host_defaults_to_json_object(url):
     assert vlm.structured_output == "json_object"
 
 
-
 def test_429_is_retried_by_the_sdk_and_counted():
     server = Server(
         httpx.Response(429, headers={"retry-after-ms": "1"}, json={"error": {"message": "slow down"}}),
