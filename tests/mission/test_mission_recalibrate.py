@@ -83,18 +83,17 @@ def test_uncovered_returns_drag_a_warm_step_and_it_keeps_the_last_calibration(ca
     # imagined cloud covers none of it, and the one common factor is pulled toward it
     behind = case.measured.points @ np.diag([-1.0, -1.0, 1.0])
     grown = np.vstack([case.measured.points, behind, behind * 1.1])
-    recal = recalibrate(
-        case.imagined.points, grown, case.image_hfov, camera_hfov=case.camera_hfov,
-        previous=previous,
-    )  # fmt: skip
-    assert recal.how.startswith("warm (kept the last: the scale moved by a factor"), recal.how
-    assert recal.calibration is previous
+    _assert_keeps_the_last(case, grown, previous)
 
 
 def test_a_warm_step_that_jumps_in_scale_keeps_the_last_calibration(case, cold):
     previous = cold.calibration
     factor = 1.6  # a map 1.6 times as large: the warm step's one common factor would follow it
-    measured = case.measured.points * factor
+    _assert_keeps_the_last(case, case.measured.points * factor, previous)
+
+
+def _assert_keeps_the_last(case, measured, previous):
+    """The warm step on ``measured`` refuses its scale jump and keeps ``previous``."""
     recal = recalibrate(
         case.imagined.points, measured, case.image_hfov, camera_hfov=case.camera_hfov,
         previous=previous,
