@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from tadreamer.errors import TadreamerError
 from tadreamer.frames import FloatArray, Frame
-from tadreamer.mission.hidden import STEP_M, band_top, hidden_by_obstacles
+from tadreamer.mission.hidden import not_hidden
 from tadreamer.mission.maps import MapBuilds
 from tadreamer.mission.measured_map import MeasuredMap
 from tadreamer.planning import RobotConfig, build_map, plan
@@ -204,9 +204,7 @@ def plan_with_seen_floor(
     except TadreamerError as first:
         ground = [k for k, m in enumerate(waypoints.modes) if m is Mode.GROUND]
         floor, note = seen_floor(world, robot, waypoints.positions[ground], robot.landing.search_radius)
-        origins = measured.viewpoints[measured.viewpoint]
-        hidden = hidden_by_obstacles(floor, measured.points, origins, step=STEP_M, band_top=band_top(robot))
-        floor = floor[~hidden]
+        floor = not_hidden(floor, measured, robot)
         if len(floor) == 0:
             raise
         cloud, viewpoints = with_floor(measured.cloud(), measured.viewpoints, floor)

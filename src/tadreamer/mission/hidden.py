@@ -32,9 +32,10 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from tadreamer.frames import FloatArray
+from tadreamer.mission.measured_map import MeasuredMap
 from tadreamer.planning import RobotConfig
 
-__all__ = ["CELL_M", "HIDDEN_DEPTH_M", "STEP_M", "band_top", "hidden_by_obstacles"]
+__all__ = ["CELL_M", "HIDDEN_DEPTH_M", "STEP_M", "band_top", "hidden_by_obstacles", "not_hidden"]
 
 #: How deep (m, x-y) behind a measured obstacle return imagined floor is not trusted: the depth of
 #: the obstacles that arrive in the dynamic variants (a 0.5 m box, a person 0.5 m across). Chosen
@@ -51,6 +52,14 @@ CELL_M = 0.1
 def band_top(robot: RobotConfig) -> float:
     """The top (m above the floor) of the band a rolling body occupies: the band field's."""
     return float(robot.ride_height) + 0.5 * float(robot.body_height)
+
+
+def not_hidden(points: FloatArray, measured: MeasuredMap, robot: RobotConfig) -> FloatArray:
+    """``points`` (N, 3, ``world``) less the floor hidden behind the obstacles of ``measured``
+    (each return as its own viewpoint saw it), for a rolling ``robot``'s band."""
+    origins = measured.viewpoints[measured.viewpoint]
+    hidden = hidden_by_obstacles(points, measured.points, origins, step=STEP_M, band_top=band_top(robot))
+    return np.asarray(points[~hidden], dtype=np.float64)
 
 
 def hidden_by_obstacles(

@@ -50,7 +50,7 @@ from tadreamer.frames import FloatArray, Frame, invert_transform, transform_poin
 from tadreamer.mission.approach import REFINE_REASON, Fallback, Refinement
 from tadreamer.mission.config import MissionConfig
 from tadreamer.mission.floor import plan_with_seen_floor
-from tadreamer.mission.hidden import band_top, hidden_by_obstacles
+from tadreamer.mission.hidden import not_hidden
 from tadreamer.mission.look import look_target, look_toward
 from tadreamer.mission.maps import MapBuilds
 from tadreamer.mission.measured_map import MapUpdate, MeasuredMap
@@ -420,7 +420,7 @@ def run_mission(
                     unmeasured(imagined_pts[~near_robot], measured.points, IMAGINED_GAP_M),
                 ]
             )
-            imagined_pts = _not_hidden(imagined_pts, measured, robot)
+            imagined_pts = not_hidden(imagined_pts, measured, robot)  # the planner keeps clear of it
         imagined_world = PointCloud(imagined_pts, {}, Frame.WORLD)
         recent = measured.recent(cfg.plan_frames) if cfg.plan_frames else measured
         args = (recent, remaining, imagined_world, robot, cfg, mode_cmd, command, notes)
@@ -668,14 +668,6 @@ def unmeasured(points: FloatArray, measured: FloatArray, gap: float) -> FloatArr
     z = np.where(near, measured[np.minimum(idx, len(measured) - 1), 2], -np.inf).max(axis=1)
     phantom = near.any(axis=1) & (points[:, 2] > z + PHANTOM_M)
     return np.asarray(points[~phantom], dtype=np.float64)
-
-
-def _not_hidden(imagined: FloatArray, measured: MeasuredMap, robot: RobotConfig) -> FloatArray:
-    """The imagined points less the floor hidden behind measured obstacles
-    (:mod:`tadreamer.mission.hidden`): the planner keeps the body's clearance from it."""
-    origins = measured.viewpoints[measured.viewpoint]
-    hidden = hidden_by_obstacles(imagined, measured.points, origins, step=STEP_M, band_top=band_top(robot))
-    return imagined[~hidden]
 
 
 def _look(
